@@ -102,7 +102,7 @@ class ModalForm:
     evaluation falls back to triangular solves on the complex Schur form.
     """
 
-    __slots__ = ("lam", "V", "Vinv", "ok", "cond")
+    __slots__ = ("lam", "V", "ok", "cond", "_lu", "_scale", "_vinv")
 
     def __init__(self, A: np.ndarray, lam: np.ndarray | None = None,
                  V: np.ndarray | None = None):
@@ -115,25 +115,49 @@ class ModalForm:
             lam, V = np.linalg.eig(A)
         self.lam = lam
         self.V = V
-        self.Vinv = None
         self.ok = False
         self.cond = np.inf
+        self._lu = None
+        self._scale = scale
+        self._vinv = None
         if n == 0:
             self.ok = True
-            self.Vinv = V
             self.cond = 1.0
             return
-        try:
-            Vinv = np.linalg.inv(V)
-        except np.linalg.LinAlgError:
+        # one LU factorisation of V' (LAPACK getrf) serves V^-1 B for every channel and
+        # the 1-norm condition estimate (gecon): cheaper than forming V^-1
+        V = np.asarray(V, dtype=complex)
+        getrf, gecon = sla.lapack.get_lapack_funcs(("getrf", "gecon"), (V,))
+        lu, piv, info = getrf(V)
+        if info != 0:
             return
-        self.cond = float(np.linalg.norm(V, 1) * np.linalg.norm(Vinv, 1))
+        rcond, _ = gecon(lu, float(np.linalg.norm(V, 1)), norm="1")
+        self.cond = 1.0 / rcond if rcond > 0 else np.inf
+        self._lu = (lu, piv)
         if scale is not None:
             self.V = scale[:, None] * V
-            Vinv = Vinv / scale[None, :]
         if np.isfinite(self.cond) and self.cond < 1e7:
-            self.Vinv = Vinv
             self.ok = True
+
+    def solve(self, B: np.ndarray) -> np.ndarray:
+        """``V^-1 B`` (``B`` with ``n`` rows) from the stored LU factorisation."""
+        lu, piv = self._lu
+        rhs = np.asarray(B, dtype=complex)
+        if self._scale is not None:
+            rhs = rhs / self._scale[:, None]
+        x, info = sla.lapack.get_lapack_funcs("getrs", (lu,))(lu, piv, rhs)
+        if info != 0:
+            raise np.linalg.LinAlgError(f"getrs failed (info = {info})")
+        return x
+
+    @property
+    def Vinv(self) -> np.ndarray | None:
+        """``V^-1`` (``None`` when ``V`` is singular), formed on first use."""
+        if self._vinv is None and self._lu is not None:
+            self._vinv = self.solve(np.eye(self.lam.size))
+        if self.lam.size == 0:
+            return self.V
+        return self._vinv
 
 
 def modal_form(A: np.ndarray) -> ModalForm:
@@ -150,9 +174,12 @@ class _Evaluator:
         self.p, self.m = D.shape
         self.count = 0
         self._schur = None
-        if modal.ok:
-            self.Ct = C @ modal.V
-            self.Bt = modal.Vinv @ B
+        if modal.ok and A.shape[0]:
+            # G(jw) - D = r(w) @ M with r_k = 1 / (jw - lam_k) and row k of M the
+            # outer product (C V)[:, k] (V^-1 B)[k, :], flattened: one GEMM per batch
+            ct = C @ modal.V
+            bt = modal.solve(B)
+            self._M = (ct.T[:, :, None] * bt[:, None, :]).reshape(A.shape[0], -1)
 
     def response(self, w: np.ndarray) -> np.ndarray:
         """``G(j w_k)`` for each ``w_k``: array of shape ``(len(w), p, m)``."""
@@ -163,7 +190,7 @@ class _Evaluator:
             return np.broadcast_to(self.D.astype(complex), (w.size, self.p, self.m)).copy()
         if self.modal.ok:
             r = 1.0 / (1j * w[:, None] - self.modal.lam[None, :])  # (k, n)
-            return (self.Ct[None, :, :] * r[:, None, :]) @ self.Bt + self.D
+            return (r @ self._M).reshape(w.size, self.p, self.m) + self.D
         # ill-conditioned eigenvectors (clustered poles, e.g. three identical avionics
         # chains): the complex Schur form, made once, gives an O(n^2) triangular solve per
         # frequency instead of an O(n^3) LU (the route of flexsat.lti.freqresp)
@@ -331,11 +358,13 @@ def _hinfnorm_abcd(A: np.ndarray, B: np.ndarray, C: np.ndarray, D: np.ndarray,
     s_cand = ev.sigma(cand)
     maxima: dict[float, float] = {}
 
-    def refine(w0: float) -> tuple[float, float]:
-        # climb from w0 with steps on the scale of the nearest pole's resonance width
+    def step(w0: float) -> float:
+        # the scale of the nearest pole's resonance width
         j = int(np.argmin(np.abs(np.abs(lam.imag) - w0) + np.abs(np.abs(lam) - w0)))
-        h = 0.25 * abs(lam[j].real) + 1e-6 * abs(w0) + 1e-12
-        return _climb(ev, w0, h)
+        return 0.25 * abs(lam[j].real) + 1e-6 * abs(w0) + 1e-12
+
+    def refine(w0: float) -> tuple[float, float]:
+        return _climb(ev, w0, step(w0))
 
     gam, w_pk = -1.0, 0.0
     for k in np.argsort(-s_cand)[:1 if certify else 3]:
@@ -392,7 +421,10 @@ def _hinfnorm_abcd(A: np.ndarray, B: np.ndarray, C: np.ndarray, D: np.ndarray,
         if s_cand[i] < gam * (1 - active_tol) or len(maxima) >= max_peaks:
             break
         w0 = float(cand[i])
-        if any(abs(w0 - w_) <= 1e-6 * max(abs(w_), 1e-300) + 1e-300 for w_ in maxima):
+        # a candidate within a climbing step of a known maximum climbs to it again (the
+        # |Im p| and |p| candidates of one lightly damped mode)
+        h0 = step(w0)
+        if any(abs(w0 - w_) <= h0 for w_ in maxima):
             continue
         wl, sl = refine(w0)
         if all(abs(wl - w_) > 1e-6 * max(abs(w_), 1e-12) for w_ in maxima):
