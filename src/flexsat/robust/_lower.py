@@ -149,10 +149,50 @@ class _Param:
         return out
 
 
-def _eig_near_one(e: np.ndarray):
+def _eig_near_one(e: np.ndarray, prev=None):
+    """Eigenvalue of ``e`` nearest 1 with its left and right vectors ``(lam, y, x)``.
+
+    With ``prev`` (the triple of a nearby matrix, as in a Newton iteration) the triple is
+    continued by two-sided inverse iteration with shift 1 (one LU factorisation, a few
+    triangular solves) and accepted when both residuals are at round-off level; otherwise,
+    or without ``prev``, from the full eigendecomposition.
+    """
+    if prev is not None:
+        out = _inverse_iteration(e, prev[1], prev[2])
+        if out is not None:
+            return out
     lam, yl, xr = sla.eig(e, left=True, right=True)
     k = int(np.argmin(np.abs(lam - 1.0)))
     return lam[k], yl[:, k], xr[:, k]
+
+
+def _inverse_iteration(e: np.ndarray, y: np.ndarray, x: np.ndarray, steps: int = 4):
+    """Two-sided inverse iteration on ``e - I`` from ``(y, x)``; None if not converged."""
+    n = e.shape[0]
+    a = np.asarray(e, dtype=complex) - np.eye(n)
+    getrf, getrs = sla.lapack.get_lapack_funcs(("getrf", "getrs"), (a,))
+    lu, piv, info = getrf(a)
+    if info != 0:  # e - I exactly singular: let the full decomposition say so
+        return None
+    tol = 1e-12 * max(float(np.abs(e).sum(axis=0).max()), 1e-300)
+    x = x.astype(complex)
+    y = y.astype(complex)
+    for _ in range(steps):
+        x, i1 = getrs(lu, piv, x)
+        y, i2 = getrs(lu, piv, y, trans=2)
+        nx, ny = np.linalg.norm(x), np.linalg.norm(y)
+        if i1 or i2 or not (np.isfinite(nx) and np.isfinite(ny)) or nx == 0 or ny == 0:
+            return None
+        x, y = x / nx, y / ny
+        ex = e @ x
+        yx = np.vdot(y, x)
+        if yx == 0:
+            return None
+        lam = np.vdot(y, ex) / yx
+        if (np.linalg.norm(ex - lam * x) <= tol
+                and np.linalg.norm(e.conj().T @ y - np.conj(lam) * y) <= tol):
+            return lam, y, x
+    return None
 
 
 def residual(m: np.ndarray, delta: np.ndarray) -> float:
@@ -165,8 +205,10 @@ def make_singular(m: np.ndarray, par: _Param, p0: np.ndarray, maxit: int = 30):
     """Gauss-Newton, minimum-norm steps, on ``lambda(M Delta(p)) = 1``; None if it fails."""
     p = p0.copy()
     fprev = np.inf
+    trip = None
     for _ in range(maxit):
-        lam, y, x = _eig_near_one(m @ par.delta(p))
+        trip = _eig_near_one(m @ par.delta(p), trip)
+        lam, y, x = trip
         f = lam - 1.0
         af = abs(f)
         if af < 1e-15:
@@ -281,12 +323,21 @@ def _shrink_real(m, par: _Param, p: np.ndarray, maxiter: int = 40):
     k = par.size
     t0 = par.norm(p)
 
+    memo: dict = {"key": None, "trip": None}
+
+    def triple(z):  # SLSQP asks for the value and the Jacobian at the same points
+        key = z[:k].tobytes()
+        if key != memo["key"]:
+            memo["trip"] = _eig_near_one(m @ par.delta(z[:k]), memo["trip"])
+            memo["key"] = key
+        return memo["trip"]
+
     def cons_eq(z):
-        lam, _, _ = _eig_near_one(m @ par.delta(z[:k]))
+        lam, _, _ = triple(z)
         return np.array([lam.real - 1.0, lam.imag])
 
     def cons_eq_jac(z):
-        lam, y, x = _eig_near_one(m @ par.delta(z[:k]))
+        lam, y, x = triple(z)
         yx = np.vdot(y, x)
         u = m.conj().T @ y / np.conj(yx)
         jac = par.jacobian(u, x)

@@ -394,6 +394,30 @@ def _dense_scalings(prob: _Problem, x: np.ndarray):
     return dhl, dhr, gtl
 
 
+def _start(prob: _Problem, m, st, lay, tol, maxiter, target, smoothing, both, warm):
+    """Cold starting scalings: Osborne balancing, then the complex relaxation's D.
+
+    Returns the start and the quasi-Newton iterations the relaxation used.
+    """
+    x = prob.osborne()
+    used = 0
+    if not warm and lay.ggroups and maxiter > 0 and both:
+        # cold start with real blocks: solve the complex relaxation (D only, half the
+        # parameters) first and start from its D with G = 0. It is never worse than the
+        # Osborne start and on the nearly rank-deficient spacecraft loops much better
+        # (152 channels at 299 rad/s after 1500 iterations: 1.71 instead of 10.2).
+        cplx = parse_blocks([[abs(int(a)), int(b)] if st.kind[i] == REAL else [a, b]
+                             for i, (a, b) in enumerate(st.raw)])
+        rc = upper_bound(m, cplx, tol=tol, maxiter=max(1, maxiter // 4), target=target,
+                         smoothing=smoothing, _both=False)
+        used = min(rc.nfev, maxiter // 4)
+        xc = np.zeros(lay.nparam)
+        xc[:rc.x.size] = rc.x  # same layout for the scalar and matrix D parameters
+        if prob.lam_max(xc) < prob.lam_max(x):
+            x = xc
+    return x, used
+
+
 def upper_bound(m: np.ndarray, st: Structure, *, x0: np.ndarray | None = None,
                 tol: float = 1e-4, maxiter: int = 400, target: float = 0.0,
                 smoothing: tuple[float, ...] = (1e-2, 1e-4, 1e-6, 1e-8, 1e-10),
@@ -441,34 +465,26 @@ def upper_bound(m: np.ndarray, st: Structure, *, x0: np.ndarray | None = None,
     mn = m / scale
     prob = _Problem(mn, st, lay)
     warm = x0 is not None and x0.shape == (lay.nparam,)
-    x = prob.osborne()
-    if not warm and lay.ggroups and maxiter > 0 and _both:
-        # cold start with real blocks: solve the complex relaxation (D only, half the
-        # parameters) first and start from its D with G = 0. It is never worse than the
-        # Osborne start and on the nearly rank-deficient spacecraft loops much better
-        # (152 channels at 299 rad/s after 1500 iterations: 1.71 instead of 10.2).
-        cplx = parse_blocks([[abs(int(a)), int(b)] if st.kind[i] == REAL else [a, b]
-                             for i, (a, b) in enumerate(st.raw)])
-        rc = upper_bound(m, cplx, tol=tol, maxiter=max(1, maxiter // 4), target=target,
-                         smoothing=smoothing, _both=False)
-        used_c = rc.nfev
-        xc = np.zeros(lay.nparam)
-        xc[:rc.x.size] = rc.x  # same layout for the scalar and matrix D parameters
-        if prob.lam_max(xc) < prob.lam_max(x):
-            x = xc
-        maxiter = max(1, maxiter - min(used_c, maxiter // 4))
+    tgt2 = (target / scale) ** 2
+    xw, l_warm = None, np.inf
     if warm:
         xw = x0.copy()
         for gi in range(len(lay.ggroups)):
             xw[lay.slices[("g", gi)]] /= scale  # Gt scales like M
-        if prob.lam_max(xw) < prob.lam_max(x):
+        l_warm = prob.lam_max(xw)
+    if warm and target > 0 and l_warm <= tgt2 * (1 + tol) ** 2:
+        # the neighbour's scalings already prove the target: no start to compare
+        x = xw
+    else:
+        x, used_c = _start(prob, m, st, lay, tol, maxiter, target, smoothing, _both, warm)
+        maxiter = max(1, maxiter - used_c) if used_c else maxiter
+        if warm and l_warm < prob.lam_max(x):
             x = xw
             # a warm start is already close: skip the coarse smoothing stages
             fine = tuple(e for e in smoothing if e <= 1e-3)
             smoothing = fine or smoothing[-1:]
     best_l = prob.lam_max(x)
     best_x = x.copy()
-    tgt2 = (target / scale) ** 2
     used = 0
     stages = 0
     if lay.nparam and best_l > 0 and not (target > 0 and best_l <= tgt2 * (1 + tol) ** 2):

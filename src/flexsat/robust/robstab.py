@@ -249,6 +249,8 @@ def _certify_interval(loop: _Loop, dmat: np.ndarray, gmat: np.ndarray, level: fl
 
 # Delta sizes up to which the bounds are always refined to the tight level
 _TIGHT_ND = 40
+# quasi-Newton iterations of the first (rough) pass over the grid
+_ROUGH_ITERS = 15
 
 
 def _negative_definite(h: np.ndarray) -> bool:
@@ -381,12 +383,21 @@ def _slsqp_shrink(loop: _Loop, delta: np.ndarray, maxiter: int = 60) -> np.ndarr
     m = delta.size
     t0 = float(np.max(np.abs(delta)))
 
+    memo: dict = {}
+
+    def grad_at(z):  # SLSQP asks for the value and the Jacobian at the same points
+        key = z[:m].tobytes()
+        if key not in memo:
+            memo.clear()
+            memo[key] = loop.abscissa_grad(z[:m])
+        return memo[key]
+
     def cons(z):
-        out = loop.abscissa_grad(z[:m])
+        out = grad_at(z)
         return np.array([out[0] if out is not None else 1.0])
 
     def cons_jac(z):
-        out = loop.abscissa_grad(z[:m])
+        out = grad_at(z)
         g = out[1] if out is not None else np.zeros(m)
         return np.concatenate([g, [0.0]])[None, :]
 
@@ -567,10 +578,15 @@ def _robstab(m, names, sizes, source, omega, tol, level_factor, seed, restarts, 
              "goal": None if margin_goal is None else 1.0 / (margin_goal * level_factor)}
     rough: dict[float, MussvResult] = {}
 
+    # on large problems with a goal, a rough bound below what evaluate() accepts (90 % of
+    # the goal's level) needs no more iterations
+    ratol = (0.9 * floor["goal"] if floor["goal"] is not None and loop.nd > _TIGHT_ND
+             else 0.0)
+
     def rough_pass(ws, prev0=None):
         for w, mw in zip(ws, loop.freqresp(ws), strict=True):
-            prev0 = mussv(mw, blocks, tol=tol, maxiter=15, lower=False, warm=prev0,
-                          threads=None)
+            prev0 = mussv(mw, blocks, tol=tol, maxiter=_ROUGH_ITERS, lower=False, warm=prev0,
+                          atol=ratol, threads=None)
             rough[float(w)] = prev0
             floor["atol"] = max(floor["atol"], 0.5 * prev0.upper)
         return prev0
