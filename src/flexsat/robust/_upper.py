@@ -52,6 +52,7 @@ from ._structure import COMPLEX, FULL, REAL, Structure, parse_blocks
 # sweeps of the matrix balancing of the repeated-block D scalings after the scalar Osborne
 # start (on the 76 x 76 spacecraft case: starting bound 1.77 instead of 36.7)
 _MSWEEPS = 10
+_WARM_SKIP_COARSE = True
 
 
 def _herm(v: np.ndarray) -> np.ndarray:
@@ -280,7 +281,12 @@ class _Problem:
             re = eye * logd[g.blocks][:, None, None]
             x[lay.slices[("d", gi)]] = re.ravel()
         if lay.dgroups and _MSWEEPS:
-            x = self._matrix_balance(x, _MSWEEPS)
+            xm = self._matrix_balance(x, _MSWEEPS)
+            # the matrix sweeps are a heuristic: on rank-deficient block rows they can
+            # drive a D block to numerical singularity (152 channels at 400.5 rad/s: a
+            # bound of 4e16 against 224 from the scalar sweep), so keep the better start
+            if self.lam_max(xm) <= self.lam_max(x):
+                x = xm
         return x
 
     def _matrix_balance(self, x: np.ndarray, sweeps: int) -> np.ndarray:
@@ -480,9 +486,10 @@ def upper_bound(m: np.ndarray, st: Structure, *, x0: np.ndarray | None = None,
         maxiter = max(1, maxiter - used_c) if used_c else maxiter
         if warm and l_warm < prob.lam_max(x):
             x = xw
-            # a warm start is already close: skip the coarse smoothing stages
-            fine = tuple(e for e in smoothing if e <= 1e-3)
-            smoothing = fine or smoothing[-1:]
+            if _WARM_SKIP_COARSE:
+                # a warm start is already close: skip the coarse smoothing stages
+                fine = tuple(e for e in smoothing if e <= 1e-3)
+                smoothing = fine or smoothing[-1:]
     best_l = prob.lam_max(x)
     best_x = x.copy()
     used = 0

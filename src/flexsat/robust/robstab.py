@@ -41,6 +41,8 @@ import numpy as np
 import scipy.linalg as sla
 from scipy.optimize import minimize, minimize_scalar
 
+from flexsat.lti.norms import ModalForm
+
 from ._blas import blas_threads
 from ._lower import _Param, power_iteration
 from ._rank import reduce_repeated
@@ -154,15 +156,32 @@ class _Loop:
         self.rep = np.repeat(np.arange(len(sizes)), sizes)
         self.nd = nd
         self.nx = self.a.shape[0]
+        self._modal = None
 
     def freqresp(self, omega: np.ndarray) -> np.ndarray:
         omega = np.atleast_1d(np.asarray(omega, dtype=float))
         if self.nx == 0:
             return np.broadcast_to(self.d, (omega.size, self.nd, self.nd)).astype(complex)
-        eye = np.eye(self.nx)
-        lhs = 1j * omega[:, None, None] * eye[None] - self.a[None]
-        x = np.linalg.solve(lhs, np.broadcast_to(self.b, (omega.size, *self.b.shape)))
-        return self.c[None] @ x + self.d[None]
+        if self._modal is None:
+            self._modal = ModalForm(self.a)
+            if self._modal.ok and self._modal.cond < _MODAL_COND:
+                self._cv = self.c @ self._modal.V
+                self._vb = self._modal.solve(self.b)
+        out = np.empty((omega.size, self.nd, self.nd), dtype=complex)
+        # modal form: (C V) diag(1 / (jw - lam)) (V^-1 B) + D, one product per point
+        # instead of an LU solve with nd right-hand sides; w = 0 (where the bounds use
+        # that M is exactly real) and ill-conditioned eigenvectors by LU
+        fast = (omega != 0) & bool(self._modal.ok and self._modal.cond < _MODAL_COND)
+        if np.any(fast):
+            r = 1.0 / (1j * omega[fast, None] - self._modal.lam[None, :])
+            out[fast] = (self._cv[None] * r[:, None, :]) @ self._vb + self.d[None]
+        slow = ~fast
+        if np.any(slow):
+            eye = np.eye(self.nx)
+            lhs = 1j * omega[slow, None, None] * eye[None] - self.a[None]
+            x = np.linalg.solve(lhs, np.broadcast_to(self.b, (int(slow.sum()), *self.b.shape)))
+            out[slow] = self.c[None] @ x + self.d[None]
+        return out
 
     def closed(self, delta: np.ndarray):
         """Closed-loop state matrix, ``B~``, ``C~``; None if ``I - D11 Delta`` is singular."""
@@ -247,6 +266,8 @@ def _certify_interval(loop: _Loop, dmat: np.ndarray, gmat: np.ndarray, level: fl
     return (lo, hi)
 
 
+# eigenvector condition number up to which M(jw) is evaluated in the modal form
+_MODAL_COND = 1e6
 # Delta sizes up to which the bounds are always refined to the tight level
 _TIGHT_ND = 40
 # quasi-Newton iterations of the first (rough) pass over the grid
