@@ -52,7 +52,6 @@ from ._structure import COMPLEX, FULL, REAL, Structure, parse_blocks
 # sweeps of the matrix balancing of the repeated-block D scalings after the scalar Osborne
 # start (on the 76 x 76 spacecraft case: starting bound 1.77 instead of 36.7)
 _MSWEEPS = 10
-_WARM_SKIP_COARSE = True
 
 
 def _herm(v: np.ndarray) -> np.ndarray:
@@ -108,6 +107,8 @@ class _Problem:
         self.nvec = 16
         self.col_has_s = self.s_of_col >= 0
         self.nfev = 0
+        self.hconj = False
+        self._lam_cache: dict[bytes, float] = {}
 
     # -- parameter unpacking -------------------------------------------------------------
     def unpack(self, x: np.ndarray):
@@ -146,14 +147,24 @@ class _Problem:
         return mt, dinv
 
     def hmatrix(self, mt, gt):
-        """Form the Hermitian matrix of (1)."""
-        h = mt.conj().T @ mt
+        """Form the Hermitian matrix of (1), valid in its lower triangle.
+
+        For a complex ``Mt`` the Gram part comes from BLAS ``zherk`` (half the work of a
+        product) on ``Mt^T``, which is Fortran-ordered without a copy; that gives the
+        complex conjugate of ``Mt^H Mt``, so the matrix returned is then ``conj(H)``
+        (``self.hconj``): same eigenvalues, conjugate eigenvectors.
+        """
+        self.hconj = np.iscomplexobj(mt) and mt.flags.c_contiguous
+        if self.hconj:
+            h = sla.blas.zherk(1.0, mt.T, trans=0, lower=1)
+        else:
+            h = mt.conj().T @ mt
         if gt:
             t = np.zeros((self.st.n_p, self.st.n_p), dtype=complex)
             for g, gg in zip(self.lay.ggroups, gt, strict=True):
                 t[g.idx_p.ravel(), :] = np.matmul(gg, mt[g.idx_q, :]).reshape(-1, t.shape[1])
             t = 1j * t
-            h = h + t + t.conj().T
+            h = h + (t.conj() + t.T if self.hconj else t + t.conj().T)
         return h
 
     def _forms(self, x):
@@ -174,12 +185,21 @@ class _Problem:
         return s, dh, gt, mt, dinv, h
 
     def lam_max(self, x):
+        """``lambda_max`` of (1) at ``x`` (remembered for the last few ``x``)."""
+        key = x.tobytes()
+        if key in self._lam_cache:
+            return self._lam_cache[key]
         forms = self._forms(x)
         if forms is None:
-            return np.inf
-        h = forms[-1]
-        n = h.shape[0]
-        return float(sla.eigh(h, eigvals_only=True, subset_by_index=[n - 1, n - 1])[0])
+            val = np.inf
+        else:
+            h = forms[-1]
+            n = h.shape[0]
+            val = float(sla.eigh(h, eigvals_only=True, subset_by_index=[n - 1, n - 1])[0])
+        if len(self._lam_cache) >= 8:
+            self._lam_cache.clear()
+        self._lam_cache[key] = val
+        return val
 
     # -- smoothed objective and gradient -----------------------------------------------
     def fun(self, x, t):
@@ -199,6 +219,8 @@ class _Problem:
             if r >= n or lam[0] < lam[-1] - 40.0 * t:
                 break
             r = min(n, 2 * r)
+        if self.hconj:
+            v = v.conj()
         kept = int(np.count_nonzero(lam > lam[-1] - 40.0 * t))
         self.nvec = max(8, min(r, 2 * kept + 4))
         lmax = lam[-1]
@@ -486,10 +508,10 @@ def upper_bound(m: np.ndarray, st: Structure, *, x0: np.ndarray | None = None,
         maxiter = max(1, maxiter - used_c) if used_c else maxiter
         if warm and l_warm < prob.lam_max(x):
             x = xw
-            if _WARM_SKIP_COARSE:
-                # a warm start is already close: skip the coarse smoothing stages
-                fine = tuple(e for e in smoothing if e <= 1e-3)
-                smoothing = fine or smoothing[-1:]
+            # a warm start is already close: skip the coarse smoothing stages (keeping
+            # them was tried: better on some isolated points, worse in robstab's sweeps)
+            fine = tuple(e for e in smoothing if e <= 1e-3)
+            smoothing = fine or smoothing[-1:]
     best_l = prob.lam_max(x)
     best_x = x.copy()
     used = 0

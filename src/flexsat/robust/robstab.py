@@ -157,6 +157,17 @@ class _Loop:
         self.nd = nd
         self.nx = self.a.shape[0]
         self._modal = None
+        self._groups = None
+
+    def block_groups(self) -> dict:
+        """Channels of the repeated blocks grouped by size, and the off-block mask."""
+        if self._groups is None:
+            first = np.concatenate([[0], np.cumsum(self.sizes)[:-1]])
+            by_size = [first[self.sizes == k][:, None] + np.arange(k)[None, :]
+                       for k in np.unique(self.sizes)]
+            mask = self.rep[:, None] != self.rep[None, :]
+            self._groups = {"by_size": by_size, "off_block": mask}
+        return self._groups
 
     def freqresp(self, omega: np.ndarray) -> np.ndarray:
         omega = np.atleast_1d(np.asarray(omega, dtype=float))
@@ -233,7 +244,8 @@ def _certify_interval(loop: _Loop, dmat: np.ndarray, gmat: np.ndarray, level: fl
     dmat = dmat / scale
     gmat = gmat / scale
     pi = np.block([[dmat, -1j * gmat], [1j * gmat, -level ** 2 * dmat]])
-    if not _negative_definite(_phi(loop.freqresp(np.array([w0])), dmat, gmat, level)[0]):
+    if not _negative_definite(_phi(loop.freqresp(np.array([w0])), dmat, gmat, level,
+                                   loop.block_groups())[0]):
         return (w0, w0)
     if nx == 0:
         r = np.block([[loop.d.conj().T, np.eye(nd)]]) @ pi @ np.vstack([loop.d, np.eye(nd)])
@@ -283,15 +295,33 @@ def _negative_definite(h: np.ndarray) -> bool:
     return True
 
 
-def _phi(ms: np.ndarray, dmat, gmat, level) -> np.ndarray:
+def _phi(ms: np.ndarray, dmat, gmat, level, groups=None) -> np.ndarray:
     """``Phi(M) = M^H D M + j (G M - M^H G) - level^2 D`` for stacked ``M`` (FTD form).
 
     The same matrix as ``[M; I]^H Pi [M; I]`` with ``Pi = [[D, -jG], [jG, -level^2 D]]``,
-    at a third of the cost of the ``2 n``-dimensional product.
+    at a third of the cost of the ``2 n``-dimensional product. With ``groups`` (the
+    channels of each repeated block, by block size: :meth:`_Loop.block_groups`) and
+    ``D``, ``G`` block diagonal on them, ``D M`` and ``G M`` are formed block by block.
     """
-    t = 1j * (gmat[None] @ ms)
-    return (np.swapaxes(ms.conj(), 1, 2) @ (dmat[None] @ ms) + t
+    dm = _blockdiag_mul(dmat, ms, groups)
+    t = 1j * _blockdiag_mul(gmat, ms, groups)
+    return (np.swapaxes(ms.conj(), 1, 2) @ dm + t
             + np.swapaxes(t.conj(), 1, 2) - level ** 2 * dmat[None])
+
+
+def _blockdiag_mul(mat: np.ndarray, ms: np.ndarray, groups) -> np.ndarray:
+    """``mat @ ms[k]`` for each ``k``; block by block when ``mat`` is block diagonal."""
+    if groups is None:
+        return mat[None] @ ms
+    mask = groups["off_block"]
+    if np.any(mat[mask] != 0):  # not block diagonal on these channels: dense product
+        return mat[None] @ ms
+    out = np.empty(np.broadcast_shapes(ms.shape, (1, mat.shape[0], ms.shape[2])),
+                   dtype=np.result_type(mat, ms))
+    for idx in groups["by_size"]:
+        blk = mat[idx[:, :, None], idx[:, None, :]]  # (nb, k, k)
+        out[:, idx, :] = np.einsum("bij,pbjn->pbin", blk, ms[:, idx, :])
+    return out
 
 
 def _spot_check(loop: _Loop, dmat, gmat, level, lo, hi, w0) -> tuple[float, float]:
@@ -299,7 +329,7 @@ def _spot_check(loop: _Loop, dmat, gmat, level, lo, hi, w0) -> tuple[float, floa
     scale = np.linalg.norm(dmat, 2)
     hi_f = hi if np.isfinite(hi) else max(10 * max(w0, 1.0), 10 * lo)
     pts = np.unique(np.concatenate([np.linspace(lo, w0, 6), np.linspace(w0, hi_f, 6)]))
-    phi = _phi(loop.freqresp(pts), dmat / scale, gmat / scale, level)
+    phi = _phi(loop.freqresp(pts), dmat / scale, gmat / scale, level, loop.block_groups())
     ok = np.array([_negative_definite(p) for p in phi])
     bad = pts[~ok]
     if bad.size == 0:
@@ -451,6 +481,40 @@ def _worst_case(loop: _Loop, starts: list[np.ndarray], rho_max: float, rho_min: 
         if best is None or rho < best[0]:
             best = (rho, d)
     return best
+
+
+def _polish_worst(loop: _Loop, blocks, rho: float, d: np.ndarray,
+                  rounds: int = 3) -> tuple[float, np.ndarray]:
+    """Shrink a destabilising ``rho d`` at its crossing frequency (matrix local search).
+
+    At the frequency ``w`` of the crossing pole, ``I - M(jw) Delta(rho d)`` is singular;
+    the real-mu local search of :func:`flexsat.mussv` (SLSQP on ``lambda(M Delta) = 1``,
+    minimum ``|delta|_inf``) finds a smaller singularising perturbation there, whose ray
+    is then searched again on the closed loop (its crossing can come earlier, at another
+    frequency). Every candidate is accepted only from a closed-loop crossing.
+    """
+    first = np.concatenate([[0], np.cumsum(loop.sizes)[:-1]])
+    for _ in range(rounds):
+        out = loop.closed(rho * d)
+        if out is None:
+            break
+        pl = np.linalg.eigvals(out[0])
+        wc = float(abs(pl[int(np.argmax(pl.real))].imag))
+        mw = loop.freqresp(np.array([wc]))[0]
+        dmat = np.diag((rho * d)[loop.rep]).astype(complex)
+        res = mussv(mw, blocks, delta0=dmat, restarts=0, local_search=True, upper=False,
+                    threads=None)
+        if res.delta is None or not res.lower > (1.0 + 1e-9) / rho:
+            break
+        new = np.real(np.diag(res.delta))[first]
+        nrm = float(np.max(np.abs(new)))
+        if not 0 < nrm < rho:
+            break
+        r2 = _ray_crossing(loop, new / nrm, nrm * (1.0 + 1e-6))
+        if r2 is None or r2 >= rho:
+            break
+        rho, d = r2, new / nrm
+    return rho, d
 
 
 # ---------------------------------------------------------------------------------------
@@ -844,6 +908,8 @@ def _robstab(m, names, sizes, source, omega, tol, level_factor, seed, restarts, 
         rho_max = max(rho_max, 2.0 * margin_lower)
     rho_min = 0.999 * margin_lower if certified and np.isfinite(margin_lower) else 0.0
     found = _worst_case(loop, starts, rho_max, rho_min)
+    if found is not None and len(loop.sizes) > 1:
+        found = _polish_worst(loop, blocks, *found)
     worst = None
     margin_upper = np.inf
     wc_freq = w_peak
