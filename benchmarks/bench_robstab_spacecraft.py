@@ -28,12 +28,70 @@ def run() -> dict:
     prob = disturbance_rejection_problem(model, specs, Avionics())
     controller = flexsat.hinfstruct(prob.plant, initial_controller(specs, 2), nmeas=6,
                                     ncon=3, starts=1, seed=0).controller
+    speed_before = _machine_speed_ms()
     t0 = time.perf_counter()
     entry = analyse(sc, controller, specs, Avionics(), "nominal design",
                     npts=20, max_points=60)
     t = time.perf_counter() - t0
-    return {"delta_size": entry["delta_size"], "time_s": round(t, 3),
-            "margin_lower": entry["margin_lower"], "margin_upper": entry["margin_upper"],
-            "certified": entry["certified"], "message": entry["message"],
-            "critical_frequency": entry["critical_frequency"],
-            "target_s": 60.0, "meets_target": t < 60.0}
+    out = {"delta_size": entry["delta_size"], "time_s": round(t, 3),
+           "margin_lower": entry["margin_lower"], "margin_upper": entry["margin_upper"],
+           "certified": entry["certified"], "message": entry["message"],
+           "critical_frequency": entry["critical_frequency"],
+           "target_s": 60.0, "meets_target": t < 60.0,
+           # the machine's speed around the run (shared cores vary by 30 % or more):
+           # best time of the kernel that dominates the analysis
+           "eigh_152_top16_ms_before_after": [speed_before, _machine_speed_ms()]}
+    out["at_critical_frequency"] = _bounds_at_critical(sc, controller, specs, entry)
+    return out
+
+
+def _machine_speed_ms() -> float:
+    """Best time (ms) of a top-16 Hermitian eigensolve at 152 x 152 (the D,G kernel)."""
+    import numpy as np
+    import scipy.linalg as sla
+
+    rng = np.random.default_rng(0)
+    a = rng.standard_normal((152, 152)) + 1j * rng.standard_normal((152, 152))
+    h = a.conj().T @ a
+    best = np.inf
+    for _ in range(30):
+        t0 = time.perf_counter()
+        sla.eigh(h, subset_by_index=[136, 151], driver="evr")
+        best = min(best, time.perf_counter() - t0)
+    return round(1e3 * best, 3)
+
+
+def _bounds_at_critical(sc, controller, specs, entry) -> dict:
+    """Upper bound (tight solve, untimed) over the verified lower bound at the crossing.
+
+    The worst case destabilises with a closed-loop pole at ``j w_c``: ``I - M(j w_c)
+    Delta`` is singular there, so ``mu(M(j w_c)) >= 1 / margin_upper``; the ratio of a
+    tight upper bound at ``w_c`` to it is the issue's "upper / lower at the peak".
+    """
+    import warnings
+
+    import numpy as np
+
+    from flexsat.aocs.analysis import closed_loop
+    from flexsat.robust.robstab import _Loop
+    from flexsat.spacecraft.uncertain_model import uncertain_inverse_dynamics
+
+    if not np.isfinite(entry["margin_upper"]):
+        return {"skipped": "no destabilising perturbation found"}
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", UserWarning)
+        unc = uncertain_inverse_dynamics(sc, angular=True)
+    m_lft, blocks = unc.lft_form()
+    nd = sum(r for _, r in blocks)
+    prob = disturbance_rejection_problem(m_lft, specs, Avionics(), delta_channels=nd)
+    sizes = np.array([r for _, r in blocks])
+    loop = _Loop(closed_loop(prob, controller), sizes)
+    wc = float(entry["critical_frequency"])
+    mw = loop.freqresp(np.array([wc]))[0]
+    t0 = time.perf_counter()
+    up = flexsat.mussv(mw, [[-int(r), 0] for r in sizes], lower=False, tol=1e-5,
+                       maxiter=3000)
+    lower = 1.0 / entry["margin_upper"]
+    return {"omega": wc, "upper": up.upper, "lower": lower,
+            "upper_over_lower": up.upper / lower, "target": 1.05,
+            "time_upper_s": round(time.perf_counter() - t0, 3)}

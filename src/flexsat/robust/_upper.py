@@ -52,6 +52,8 @@ from ._structure import COMPLEX, FULL, REAL, Structure, parse_blocks
 # sweeps of the matrix balancing of the repeated-block D scalings after the scalar Osborne
 # start (on the 76 x 76 spacecraft case: starting bound 1.77 instead of 36.7)
 _MSWEEPS = 10
+# largest change of a matrix block's log-D parameters in one balancing sweep
+_MSTEP = 4.0
 
 
 def _herm(v: np.ndarray) -> np.ndarray:
@@ -370,7 +372,11 @@ class _Problem:
                 ln, vn = np.linalg.eigh(0.5 * (dnew + _ct(dnew)))
                 sm = _fun_herm(vn, 0.5 * np.log(np.maximum(ln, 1e-300)))
                 snew = np.real(sm) + np.imag(sm)  # inverse of _herm
-                take = live & np.all(np.isfinite(snew), axis=(1, 2))
+                # a sweep that moves a block's log-D by more than _MSTEP is an explosion
+                # of a nearly singular Gram matrix (152 channels at 79.7 rad/s: a jump of
+                # 340 in one sweep, bound 4e30), not balancing: that block keeps its D
+                take = (live & np.all(np.isfinite(snew), axis=(1, 2))
+                        & (np.max(np.abs(snew - cur), axis=(1, 2)) <= _MSTEP))
                 x[lay.slices[("d", gi)]] = np.where(take[:, None, None], snew, cur).ravel()
         return x
 

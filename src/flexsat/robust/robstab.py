@@ -284,6 +284,9 @@ _MODAL_COND = 1e6
 _TIGHT_ND = 40
 # quasi-Newton iterations of the first (rough) pass over the grid
 _ROUGH_ITERS = 15
+# fraction of the goal's level that a bound must reach to be accepted without more work
+# (the slack widens the certified frequency interval around the point)
+_GOAL_SLACK = 0.9
 
 
 def _negative_definite(h: np.ndarray) -> bool:
@@ -665,7 +668,7 @@ def _robstab(m, names, sizes, source, omega, tol, level_factor, seed, restarts, 
 
     # on large problems with a goal, a rough bound below what evaluate() accepts (90 % of
     # the goal's level) needs no more iterations
-    ratol = (0.9 * floor["goal"] if floor["goal"] is not None and loop.nd > _TIGHT_ND
+    ratol = (_GOAL_SLACK * floor["goal"] if floor["goal"] is not None and loop.nd > _TIGHT_ND
              else 0.0)
 
     def rough_pass(ws, prev0=None):
@@ -720,8 +723,8 @@ def _robstab(m, names, sizes, source, omega, tol, level_factor, seed, restarts, 
             if floor.get("goal") is not None:
                 # proving the goal is enough here (small problems: the tight bound is
                 # cheap, so it is taken when it is below the goal's)
-                atol = (min(atol, 0.9 * floor["goal"]) if loop.nd <= _TIGHT_ND
-                        else 0.9 * floor["goal"])
+                atol = (min(atol, _GOAL_SLACK * floor["goal"]) if loop.nd <= _TIGHT_ND
+                        else _GOAL_SLACK * floor["goal"])
             cheap = rough.get(float(w))
             if cheap is not None and cheap.upper <= atol:
                 evals[float(w)] = cheap  # already proves mu <= a fraction of the peak
@@ -738,7 +741,7 @@ def _robstab(m, names, sizes, source, omega, tol, level_factor, seed, restarts, 
             goal = floor.get("goal")
             if goal is not None and r.upper > goal:  # proving the goal: try cold too
                 rc = mussv(mw, blocks, tol=tol, maxiter=maxiter, lower=False,
-                           atol=0.9 * goal, threads=None)
+                           atol=_GOAL_SLACK * goal, threads=None)
                 r = rc if rc.upper < r.upper else r
             evals[float(w)] = r
             solved[float(w)] = r
