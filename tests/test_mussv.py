@@ -315,3 +315,54 @@ def test_real_matrix_with_repeated_real_blocks_has_a_valid_certificate(seed):
     assert 0 <= res.lower <= res.upper * (1 + 1e-9)
     if res.lower > 0:
         check_delta(m, res, blocks)
+
+
+def test_eigen_triple_continued_by_inverse_iteration_matches_full_eig():
+    """The Newton steps' eigen-triple near 1 (two-sided inverse iteration from the previous
+    triple) is the triple of LAPACK's full eigendecomposition: same eigenvalue, and left
+    and right vectors with round-off residuals."""
+    import scipy.linalg as sla
+
+    from flexsat.robust._lower import _eig_near_one
+
+    rng = np.random.default_rng(7)
+    n = 30
+    e0 = rng.standard_normal((n, n)) + 1j * rng.standard_normal((n, n))
+    lam, vl, vr = sla.eig(e0, left=True, right=True)
+    k = int(np.argmin(np.abs(lam - 2.0)))
+    e0 = e0 / lam[k]  # an eigenvalue exactly at 1
+    prev = _eig_near_one(e0)
+    assert abs(prev[0] - 1.0) < 1e-10
+    e1 = e0 + 1e-3 * (rng.standard_normal((n, n)) + 1j * rng.standard_normal((n, n)))
+    lam1, y1, x1 = _eig_near_one(e1, prev)
+    ref = sla.eigvals(e1)
+    assert np.min(np.abs(ref - lam1)) < 1e-10 * max(1.0, abs(lam1))
+    assert abs(lam1 - ref[np.argmin(np.abs(ref - 1.0))]) < 1e-10
+    assert np.linalg.norm(e1 @ x1 - lam1 * x1) < 1e-10 * np.linalg.norm(e1, 1)
+    assert np.linalg.norm(e1.conj().T @ y1 - np.conj(lam1) * y1) < 1e-10 * np.linalg.norm(e1, 1)
+
+
+@pytest.mark.parametrize("seed", [0, 1, 2])
+def test_matrix_balanced_start_never_worse_than_scalar_osborne(seed):
+    """The matrix sweeps of the start must not lose to the plain Osborne start, also on
+    rank-deficient block rows, where an unguarded sweep made a D block singular."""
+    from flexsat.robust import _upper
+
+    rng = np.random.default_rng(seed)
+    blocks = [[-3, 0], [-4, 0], [-2, 0], [-1, 0], [-3, 0]]
+    n = 13
+    m = rng.standard_normal((n, 4)) @ rng.standard_normal((4, n))  # rank 4
+    m = m + 1j * (rng.standard_normal((n, 3)) @ rng.standard_normal((3, n)))
+    m[3:7] *= 1e-4  # nearly vanishing rows of one repeated block
+    st = parse_blocks(blocks, m.shape)
+    lay = _upper._layout(st)
+    prob = _upper._Problem(m / np.abs(m).max(), st, lay)
+    saved = _upper._MSWEEPS
+    try:
+        _upper._MSWEEPS = 0
+        scalar = prob.lam_max(prob.osborne())
+        _upper._MSWEEPS = saved
+        full = prob.lam_max(prob.osborne())
+    finally:
+        _upper._MSWEEPS = saved
+    assert np.isfinite(full) and full <= scalar * (1 + 1e-12)

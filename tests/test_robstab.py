@@ -263,3 +263,50 @@ def _closed(m, delta):
     x = np.linalg.solve(np.eye(len(delta)) - d @ dd, c)
     return a + b @ dd @ x, np.zeros((a.shape[0], 0)), np.zeros((0, a.shape[0])), \
         np.zeros((0, 0))
+
+
+def test_loop_frequency_response_modal_route_matches_direct_solve():
+    """M11(jw) from the modal form equals C (jw I - A)^-1 B + D by LU (1e-10), and is
+    exactly real at w = 0 (the DC point relies on it)."""
+    from flexsat.robust.robstab import _Loop
+
+    rng = np.random.default_rng(3)
+    nx, nd = 12, 7
+    a = rng.standard_normal((nx, nx))
+    a -= (np.max(np.linalg.eigvals(a).real) + 0.5) * np.eye(nx)
+    b = rng.standard_normal((nx, nd))
+    c = rng.standard_normal((nd, nx))
+    d = rng.standard_normal((nd, nd))
+    loop = _Loop(control.ss(a, b, c, d), np.array([3, 2, 1, 1]))
+    w = np.array([0.0, 0.3, 2.0, 17.0])
+    got = loop.freqresp(w)
+    ref = np.array([c @ np.linalg.solve(1j * x * np.eye(nx) - a, b) + d for x in w])
+    assert np.max(np.abs(got - ref)) <= 1e-10 * np.max(np.abs(ref))
+    assert np.all(got[0].imag == 0)
+
+
+def test_phi_block_products_match_dense():
+    """Phi(M) with D M and G M formed block by block equals the dense formula."""
+    from flexsat.robust.robstab import _Loop, _phi
+
+    rng = np.random.default_rng(4)
+    sizes = np.array([3, 1, 2, 2])
+    n = int(sizes.sum())
+    loop = _Loop(control.ss(-np.eye(2), rng.standard_normal((2, n)),
+                            rng.standard_normal((n, 2)), np.zeros((n, n))), sizes)
+    dmat = np.zeros((n, n), dtype=complex)
+    gmat = np.zeros((n, n), dtype=complex)
+    start = 0
+    for k in sizes:
+        x = rng.standard_normal((k, k)) + 1j * rng.standard_normal((k, k))
+        dmat[start:start + k, start:start + k] = x @ x.conj().T + np.eye(k)
+        y = rng.standard_normal((k, k)) + 1j * rng.standard_normal((k, k))
+        gmat[start:start + k, start:start + k] = y + y.conj().T
+        start += k
+    ms = rng.standard_normal((3, n, n)) + 1j * rng.standard_normal((3, n, n))
+    dense = _phi(ms, dmat, gmat, 0.8)
+    blockwise = _phi(ms, dmat, gmat, 0.8, loop.block_groups())
+    assert np.max(np.abs(dense - blockwise)) < 1e-12 * np.max(np.abs(dense))
+    # a non-block-diagonal D falls back to the dense product
+    dmat[0, n - 1] = dmat[n - 1, 0] = 0.1
+    assert np.allclose(_phi(ms, dmat, gmat, 0.8), _phi(ms, dmat, gmat, 0.8, loop.block_groups()))
