@@ -36,6 +36,8 @@ from flexsat.lti.freqresp import schur_response
 __all__ = ["HinfNorm", "hinfnorm", "sigma_max", "modal_form"]
 
 _EPS = np.finfo(float).eps
+# largest n p m for which the modal response is one GEMM on the flattened products
+_GEMM_ENTRIES = 2_000_000
 
 
 class HinfNorm(tuple):
@@ -179,7 +181,11 @@ class _Evaluator:
             # outer product (C V)[:, k] (V^-1 B)[k, :], flattened: one GEMM per batch
             ct = C @ modal.V
             bt = modal.solve(B)
-            self._M = (ct.T[:, :, None] * bt[:, None, :]).reshape(A.shape[0], -1)
+            if A.shape[0] * self.p * self.m <= _GEMM_ENTRIES:
+                self._M = (ct.T[:, :, None] * bt[:, None, :]).reshape(A.shape[0], -1)
+            else:  # many channels: keep the factors (memory n (p + m), not n p m)
+                self._M = None
+                self._ct, self._bt = ct, bt
 
     def response(self, w: np.ndarray) -> np.ndarray:
         """``G(j w_k)`` for each ``w_k``: array of shape ``(len(w), p, m)``."""
@@ -190,6 +196,8 @@ class _Evaluator:
             return np.broadcast_to(self.D.astype(complex), (w.size, self.p, self.m)).copy()
         if self.modal.ok:
             r = 1.0 / (1j * w[:, None] - self.modal.lam[None, :])  # (k, n)
+            if self._M is None:
+                return (self._ct[None, :, :] * r[:, None, :]) @ self._bt + self.D
             return (r @ self._M).reshape(w.size, self.p, self.m) + self.D
         # ill-conditioned eigenvectors (clustered poles, e.g. three identical avionics
         # chains): the complex Schur form, made once, gives an O(n^2) triangular solve per
