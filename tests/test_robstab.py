@@ -310,3 +310,18 @@ def test_phi_block_products_match_dense():
     # a non-block-diagonal D falls back to the dense product
     dmat[0, n - 1] = dmat[n - 1, 0] = 0.1
     assert np.allclose(_phi(ms, dmat, gmat, 0.8), _phi(ms, dmat, gmat, 0.8, loop.block_groups()))
+
+
+def test_worst_case_through_infinity_is_reported_as_ill_posed():
+    """M11 = -1 / (s + 1) + d: the closed loop is x' = (-1 - delta / (1 - d delta)) x,
+    stable for delta in (-1 / (1 - d), 1 / d) and ill-posed at delta = 1 / d, where the
+    pole passes from -inf to +inf. The margin is exactly 1 / d = 1.25 (for d = 0.8): mu
+    peaks at w = inf (mu(D11) = d; M11(jw) is complex elsewhere, real mu 0.2 at w = 0)."""
+    d = 0.8
+    m = control.ss([[-1.0]], [[1.0]], [[-1.0]], [[d]])
+    res = flexsat.robstab((m, [("p", 1)]))
+    assert res.margin.lower == pytest.approx(1 / d, rel=2e-2)
+    assert res.margin.upper == pytest.approx(1 / d, rel=1e-9)
+    assert res.worst_case is not None and res.worst_case["ill_posed"]
+    assert res.critical_frequency == np.inf
+    assert abs(res.worst_case["normalized"]["p"]) == pytest.approx(1 / d, rel=1e-9)

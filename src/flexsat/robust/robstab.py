@@ -77,11 +77,14 @@ class RobstabResult:
     margin : Margin
         ``(lower, upper)``; ``lower > 1`` proves robust stability on the whole box.
     critical_frequency : float
-        Frequency (rad/s) of the destabilising pole of ``worst_case`` (or of the mu peak).
+        Frequency (rad/s) of the destabilising pole of ``worst_case`` (or of the mu peak);
+        ``inf`` when the worst case makes the loop ill-posed.
     worst_case : dict or None
         ``normalized`` (delta by name, scaled to the margin), ``physical`` (values when the
         system gives them), ``poles`` (closed-loop poles with it), ``pole`` (the one on the
-        imaginary axis), ``residual`` (``sigma_min(I - M11(j w_c) Delta)``).
+        imaginary axis), ``residual`` (``sigma_min(I - M11(j w_c) Delta)``). When
+        ``I - D11 Delta`` is singular at the margin (a pole through infinity),
+        ``ill_posed`` is True, ``pole`` is ``inf`` and ``poles`` are those just before.
     mu : MuCurve
         Bounds over frequency, for plotting.
     nominal_stable : bool
@@ -182,11 +185,14 @@ class _Loop:
         # modal form: (C V) diag(1 / (jw - lam)) (V^-1 B) + D, one product per point
         # instead of an LU solve with nd right-hand sides; w = 0 (where the bounds use
         # that M is exactly real) and ill-conditioned eigenvectors by LU
-        fast = (omega != 0) & bool(self._modal.ok and self._modal.cond < _MODAL_COND)
+        at_inf = np.isinf(omega)  # M11(j inf) = D11
+        out[at_inf] = self.d
+        fast = ((omega != 0) & ~at_inf
+                & bool(self._modal.ok and self._modal.cond < _MODAL_COND))
         if np.any(fast):
             r = 1.0 / (1j * omega[fast, None] - self._modal.lam[None, :])
             out[fast] = (self._cv[None] * r[:, None, :]) @ self._vb + self.d[None]
-        slow = ~fast
+        slow = ~fast & ~at_inf
         if np.any(slow):
             eye = np.eye(self.nx)
             lhs = 1j * omega[slow, None, None] * eye[None] - self.a[None]
@@ -380,6 +386,89 @@ def _search_starts(loop: _Loop, st, ws, ups, rng, restarts: int) -> list[np.ndar
     starts += [np.sign(rng.standard_normal(n)) for _ in range(restarts)]
     starts += [np.eye(n)[i] for i in range(n) if n <= 8]
     return starts
+
+
+def _pole_starts(loop: _Loop, ws, ups, rho: float, nfreq: int = 6, per_freq: int = 2,
+                 iters: int = 8) -> list[np.ndarray]:
+    """Box vertices that push closed-loop poles near the mu peaks to the right.
+
+    At each of the ``nfreq`` largest distinct local maxima of the upper bound, the
+    ``per_freq`` nominal poles nearest ``j w`` are followed: the sign vertex of the
+    gradient of ``Re lambda`` over the parameters (``Re(y^H B~ E_i C~ x) / y^H x``,
+    ``E_i`` the channels of parameter ``i``) is recomputed at ``rho`` times the current
+    vertex, tracking the pole, until it repeats (a first-order vertex ascent). These
+    directions come from the closed loop itself; the matrix power iteration at the same
+    frequencies is weak on purely real structures.
+    """
+    if loop.nx == 0 or loop.nd == 0:
+        return []
+    ws = np.asarray(ws, dtype=float)
+    ups = np.asarray(ups, dtype=float)
+    ok = np.isfinite(ups) & (ws > 0)
+    ws, ups = ws[ok], ups[ok]
+    peaks = [k for k in range(len(ws)) if ups[k] >= ups[max(k - 1, 0)]
+             and ups[k] >= ups[min(k + 1, len(ws) - 1)]]
+    freqs: list[float] = []
+    for k in sorted(peaks, key=lambda k: -ups[k]):
+        if all(abs(np.log(ws[k] / f)) > 0.05 for f in freqs):
+            freqs.append(float(ws[k]))
+        if len(freqs) >= nfreq:
+            break
+    poles = np.linalg.eigvals(loop.a)
+    poles = poles[poles.imag >= 0]
+    n = len(loop.sizes)
+
+    def grad(delta, target):
+        out = loop.closed(delta)
+        if out is None:
+            return None
+        acl, bt, ct = out
+        lam, yl, xr = sla.eig(acl, left=True, right=True)
+        k = int(np.argmin(np.abs(lam - target)))
+        y, x = yl[:, k], xr[:, k]
+        yx = np.vdot(y, x)
+        if yx == 0:
+            return None
+        per = (y.conj() @ bt) * (ct @ x) / yx
+        return lam[k], np.bincount(loop.rep, weights=per.real, minlength=n)
+
+    out, seen = [], set()
+    for w in freqs:
+        for p0 in poles[np.argsort(np.abs(poles.imag - w))[:per_freq]]:
+            d, target = np.zeros(n), p0
+            for it in range(iters + 1):
+                res = grad(rho * d, target)
+                if res is None:
+                    break
+                target, g = res
+                dn = np.sign(g) + (g == 0)
+                if it and np.array_equal(dn, d):
+                    break
+                d = dn
+            if d.any() and d.tobytes() not in seen:
+                seen.add(d.tobytes())
+                out.append(d)
+    return out
+
+
+def _ill_posed_worst(loop: _Loop, delta: np.ndarray):
+    """Check that ``delta`` destabilises through infinity; ``(poles, residual)`` or None.
+
+    ``I - D11 Delta`` must be singular to round-off (``M(j inf) = D11``: mu there is at
+    least ``1 / |delta|_inf``) and the loop just beyond must be unstable or ill-posed; the
+    poles returned are those just before, where the loop is still well posed.
+    """
+    dv = delta[loop.rep]
+    lhs = np.eye(loop.nd) - loop.d * dv[None, :]
+    resid = float(np.linalg.svd(lhs, compute_uv=False)[-1])
+    if resid > 1e-9 * max(1.0, float(np.linalg.norm(loop.d * dv[None, :], 2))):
+        return None
+    if loop.abscissa((1.0 + 1e-6) * delta) <= 0:
+        return None
+    before = loop.closed((1.0 - 1e-6) * delta)
+    poles = (np.linalg.eigvals(before[0]) if before is not None and loop.nx
+             else np.zeros(0, dtype=complex))
+    return poles, resid
 
 
 def _dc_point(loop: _Loop, tol: float, maxiter: int, atol: float):
@@ -911,6 +1000,11 @@ def _robstab(m, names, sizes, source, omega, tol, level_factor, seed, restarts, 
         rho_max = max(rho_max, 2.0 * margin_lower)
     rho_min = 0.999 * margin_lower if certified and np.isfinite(margin_lower) else 0.0
     found = _worst_case(loop, starts, rho_max, rho_min)
+    if found is None and len(loop.sizes) > 1:
+        # the sign patterns found no crossing: follow the poles near the mu peaks
+        probe = 2.0 * margin_lower if np.isfinite(margin_lower) else 2.0
+        found = _worst_case(loop, _pole_starts(loop, ws, ups, min(probe, rho_max)),
+                            rho_max, rho_min)
     if found is not None and len(loop.sizes) > 1:
         found = _polish_worst(loop, blocks, *found)
     worst = None
@@ -923,6 +1017,23 @@ def _robstab(m, names, sizes, source, omega, tol, level_factor, seed, restarts, 
         rho, d = found
         delta = rho * d
         acl = loop.closed(delta)
+        if acl is None:
+            # the crossing is a loss of well-posedness: det(I - D11 Delta) = 0, a pole
+            # through infinity (spacecraft loop, margin_goal=None: a real pole at +3.8e4
+            # just beyond rho). Verified by the singular value and the unstable pole after.
+            ill = _ill_posed_worst(loop, delta)
+            if ill is not None:
+                margin_upper = rho
+                wc_freq = np.inf
+                normalized = {n: float(v) for n, v in zip(names, delta, strict=True)}
+                dmat = np.diag(delta[loop.rep]).astype(complex)
+                res = mussv(loop.d.astype(complex), blocks, delta0=dmat, restarts=0,
+                            local_search=False, upper=False, threads=None)
+                worst = {"normalized": normalized, "physical": _physical(source, normalized),
+                         "poles": ill[0], "pole": complex(np.inf), "residual": ill[1],
+                         "mussv_at_critical": res, "ill_posed": True}
+                message.append("the worst case makes the loop ill-posed (det(I - D11 "
+                               "Delta) = 0: a pole through infinity)")
         if acl is not None:
             pl = np.linalg.eigvals(acl[0])
             k = int(np.argmax(pl.real))
