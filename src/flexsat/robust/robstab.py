@@ -1000,11 +1000,14 @@ def _robstab(m, names, sizes, source, omega, tol, level_factor, seed, restarts, 
         rho_max = max(rho_max, 2.0 * margin_lower)
     rho_min = 0.999 * margin_lower if certified and np.isfinite(margin_lower) else 0.0
     found = _worst_case(loop, starts, rho_max, rho_min)
-    if found is None and len(loop.sizes) > 1:
-        # the sign patterns found no crossing: follow the poles near the mu peaks
+    if (found is None or floor["goal"] is None) and len(loop.sizes) > 1:
+        # no crossing from the sign patterns, or the tightest margin asked for: follow
+        # the poles near the mu peaks too (a few seconds on the 152-channel loop)
         probe = 2.0 * margin_lower if np.isfinite(margin_lower) else 2.0
-        found = _worst_case(loop, _pole_starts(loop, ws, ups, min(probe, rho_max)),
-                            rho_max, rho_min)
+        more = _worst_case(loop, _pole_starts(loop, ws, ups, min(probe, rho_max)),
+                           rho_max, rho_min)
+        if more is not None and (found is None or more[0] < found[0]):
+            found = more
     if found is not None and len(loop.sizes) > 1:
         found = _polish_worst(loop, blocks, *found)
     worst = None
