@@ -776,8 +776,12 @@ def _robstab(m, names, sizes, source, omega, tol, level_factor, seed, restarts, 
     def rough_at(w):  # the rough bound at the grid point nearest to w
         return rough[float(keys[np.argmin(np.abs(keys - w))])].upper
 
-    flanks = [abs(p.imag) + (-p.real) * np.array([-1.0, -0.5, 0.5, 1.0]) for p in light
-              if rough_at(abs(p)) >= floor["atol"]]
+    # With a goal on a large Delta the certification alone places the points near these
+    # poles (it cannot miss a peak: it proves bounds on whole intervals); pre-placing them
+    # cost time for nothing there (spacecraft loop: 45 s instead of 57 s, the same margin).
+    flanks = [] if ratol else [
+        abs(p.imag) + (-p.real) * np.array([-1.0, -0.5, 0.5, 1.0]) for p in light
+        if rough_at(abs(p)) >= floor["atol"]]
     if flanks:
         extra = np.unique(np.round(np.concatenate(flanks), 14))
         extra = extra[(extra > 0) & ~np.isin(extra, grid)]
