@@ -776,17 +776,21 @@ def _robstab(m, names, sizes, source, omega, tol, level_factor, seed, restarts, 
     def rough_at(w):  # the rough bound at the grid point nearest to w
         return rough[float(keys[np.argmin(np.abs(keys - w))])].upper
 
+    def add_flanks(grid, prev0):
+        flanks = [abs(p.imag) + (-p.real) * np.array([-1.0, -0.5, 0.5, 1.0]) for p in light
+                  if rough_at(abs(p)) >= floor["atol"]]
+        if flanks:
+            extra = np.unique(np.round(np.concatenate(flanks), 14))
+            extra = extra[(extra > 0) & ~np.isin(extra, grid)]
+            rough_pass(extra, prev0)
+            grid = np.union1d(grid, extra)
+        return grid
+
     # With a goal on a large Delta the certification alone places the points near these
     # poles (it cannot miss a peak: it proves bounds on whole intervals); pre-placing them
     # cost time for nothing there (spacecraft loop: 45 s instead of 57 s, the same margin).
-    flanks = [] if ratol else [
-        abs(p.imag) + (-p.real) * np.array([-1.0, -0.5, 0.5, 1.0]) for p in light
-        if rough_at(abs(p)) >= floor["atol"]]
-    if flanks:
-        extra = np.unique(np.round(np.concatenate(flanks), 14))
-        extra = extra[(extra > 0) & ~np.isin(extra, grid)]
-        rough_pass(extra, prev0)
-        grid = np.union1d(grid, extra)
+    if not ratol:
+        grid = add_flanks(grid, prev0)
 
     if floor["goal"] is not None:
         # a destabilising perturbation inside the goal's box disproves the goal at once;
@@ -798,6 +802,8 @@ def _robstab(m, names, sizes, source, omega, tol, level_factor, seed, restarts, 
                             1.0 / margin_goal)
         if early is not None:
             floor["goal"] = None
+            if ratol:  # the tightest bounds are wanted after all: the flanks too
+                grid = add_flanks(grid, prev0)
 
     def evaluate(ws):
         ws = np.atleast_1d(ws)
