@@ -68,24 +68,16 @@ def _bounds_at_critical(sc, controller, specs, entry) -> dict:
     Delta`` is singular there, so ``mu(M(j w_c)) >= 1 / margin_upper``; the ratio of a
     tight upper bound at ``w_c`` to it is the issue's "upper / lower at the peak".
     """
-    import warnings
-
     import numpy as np
 
-    from flexsat.aocs.analysis import closed_loop
+    from flexsat.aocs.worst_case import uncertain_closed_loop
     from flexsat.robust.robstab import _Loop
-    from flexsat.spacecraft.uncertain_model import uncertain_inverse_dynamics
 
     if not np.isfinite(entry["margin_upper"]):
         return {"skipped": "no destabilising perturbation found"}
-    with warnings.catch_warnings():
-        warnings.simplefilter("ignore", UserWarning)
-        unc = uncertain_inverse_dynamics(sc, angular=True)
-    m_lft, blocks = unc.lft_form()
-    nd = sum(r for _, r in blocks)
-    prob = disturbance_rejection_problem(m_lft, specs, Avionics(), delta_channels=nd)
+    cl, blocks = uncertain_closed_loop(sc, controller, specs, Avionics())
     sizes = np.array([r for _, r in blocks])
-    loop = _Loop(closed_loop(prob, controller), sizes)
+    loop = _Loop(cl, sizes)
     wc = float(entry["critical_frequency"])
     mw = loop.freqresp(np.array([wc]))[0]
     t0 = time.perf_counter()

@@ -22,7 +22,7 @@ import numpy as np
 from flexsat.aocs.analysis import closed_loop
 from flexsat.aocs.problems import StandardProblem, disturbance_rejection_problem
 
-__all__ = ["robustness_loop", "analyse"]
+__all__ = ["robustness_loop", "analyse", "uncertain_closed_loop"]
 
 
 def _bounds(margin) -> tuple[float, float]:
@@ -39,6 +39,40 @@ def _worst_deltas(worst) -> dict[str, float] | None:
     if normalized is None:
         return None
     return {k: float(v) for k, v in normalized.items()}
+
+
+def uncertain_closed_loop(spacecraft, controller, specs, avionics):
+    """Build the closed loop ``(M, blocks)`` that `flexsat.robstab` analyses for a design.
+
+    The uncertain angular inverse dynamics in LFR form, the disturbance-rejection plant
+    with its Delta channels first, closed by ``controller``.
+
+    Parameters
+    ----------
+    spacecraft : Spacecraft
+        Description with its uncertainty set.
+    controller : control.StateSpace
+        The design (3 x 6).
+    specs : list of AxisSpec
+        Specifications used to build the plant.
+    avionics : Avionics
+        Actuator and sensor filters.
+
+    Returns
+    -------
+    tuple
+        ``control.StateSpace`` (Delta channels first) and the ``(name, repetitions)``
+        blocks.
+    """
+    from flexsat.spacecraft.uncertain_model import uncertain_inverse_dynamics
+
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", UserWarning)
+        unc = uncertain_inverse_dynamics(spacecraft, angular=True)
+    m_lft, blocks = unc.lft_form()
+    nd = sum(r for _, r in blocks)
+    prob = disturbance_rejection_problem(m_lft, specs, avionics, delta_channels=nd)
+    return closed_loop(prob, controller), blocks
 
 
 def analyse(spacecraft, controller, specs, avionics, label: str, *, npts: int = 60,
@@ -69,17 +103,10 @@ def analyse(spacecraft, controller, specs, avionics, label: str, *, npts: int = 
     import time
 
     from flexsat import robstab
-    from flexsat.spacecraft.uncertain_model import uncertain_inverse_dynamics
     from flexsat.spacecraft.uncertainty import uncertain_parameters
 
     t0 = time.perf_counter()
-    with warnings.catch_warnings():
-        warnings.simplefilter("ignore", UserWarning)
-        unc = uncertain_inverse_dynamics(spacecraft, angular=True)
-    m_lft, blocks = unc.lft_form()
-    nd = sum(r for _, r in blocks)
-    prob = disturbance_rejection_problem(m_lft, specs, avionics, delta_channels=nd)
-    cl = closed_loop(prob, controller)
+    cl, blocks = uncertain_closed_loop(spacecraft, controller, specs, avionics)
     res = robstab((cl, blocks), npts=npts, max_points=max_points)
     lo, hi = _bounds(res.margin)
     deltas = _worst_deltas(res.worst_case)
@@ -103,7 +130,7 @@ def analyse(spacecraft, controller, specs, avionics, label: str, *, npts: int = 
         "worst_case_values": values,
         "worst_case_edge_values": edge,
         "mu": curves,
-        "delta_size": nd,
+        "delta_size": sum(r for _, r in blocks),
         "time_s": round(time.perf_counter() - t0, 3),
     }
 

@@ -155,10 +155,10 @@ class ModalForm:
     @property
     def Vinv(self) -> np.ndarray | None:
         """``V^-1`` (``None`` when ``V`` is singular), formed on first use."""
-        if self._vinv is None and self._lu is not None:
-            self._vinv = self.solve(np.eye(self.lam.size))
         if self.lam.size == 0:
             return self.V
+        if self._vinv is None and self._lu is not None:
+            self._vinv = self.solve(np.eye(self.lam.size))
         return self._vinv
 
 

@@ -109,7 +109,6 @@ class _Problem:
         self.nvec = 16
         self.col_has_s = self.s_of_col >= 0
         self.nfev = 0
-        self.hconj = False
         self._lam_cache: dict[bytes, float] = {}
 
     # -- parameter unpacking -------------------------------------------------------------
@@ -154,10 +153,10 @@ class _Problem:
         For a complex ``Mt`` the Gram part comes from BLAS ``zherk`` (half the work of a
         product) on ``Mt^T``, which is Fortran-ordered without a copy; that gives the
         complex conjugate of ``Mt^H Mt``, so the matrix returned is then ``conj(H)``
-        (``self.hconj``): same eigenvalues, conjugate eigenvectors.
+        (when :func:`_conj_form` says so): same eigenvalues, conjugate eigenvectors.
         """
-        self.hconj = np.iscomplexobj(mt) and mt.flags.c_contiguous
-        if self.hconj:
+        conj = _conj_form(mt)
+        if conj:
             h = sla.blas.zherk(1.0, mt.T, trans=0, lower=1)
         else:
             h = mt.conj().T @ mt
@@ -166,7 +165,7 @@ class _Problem:
             for g, gg in zip(self.lay.ggroups, gt, strict=True):
                 t[g.idx_p.ravel(), :] = np.matmul(gg, mt[g.idx_q, :]).reshape(-1, t.shape[1])
             t = 1j * t
-            h = h + (t.conj() + t.T if self.hconj else t + t.conj().T)
+            h = h + (t.conj() + t.T if conj else t + t.conj().T)
         return h
 
     def _forms(self, x):
@@ -221,7 +220,7 @@ class _Problem:
             if r >= n or lam[0] < lam[-1] - 40.0 * t:
                 break
             r = min(n, 2 * r)
-        if self.hconj:
+        if _conj_form(mt):  # hmatrix formed conj(H): its eigenvectors are conj(V)
             v = v.conj()
         kept = int(np.count_nonzero(lam > lam[-1] - 40.0 * t))
         self.nvec = max(8, min(r, 2 * kept + 4))
@@ -306,9 +305,9 @@ class _Problem:
             x[lay.slices[("d", gi)]] = re.ravel()
         if lay.dgroups and _MSWEEPS:
             xm = self._matrix_balance(x, _MSWEEPS)
-            # the matrix sweeps are a heuristic: on rank-deficient block rows they can
-            # drive a D block to numerical singularity (152 channels at 400.5 rad/s: a
-            # bound of 4e16 against 224 from the scalar sweep), so keep the better start
+            # the matrix sweeps are a heuristic: beside the step limit of the sweeps
+            # (_MSTEP), keep the scalar start when they end worse (before that limit, 152
+            # channels at 400.5 rad/s gave a bound of 4e16 against 224 from the scalar one)
             if self.lam_max(xm) <= self.lam_max(x):
                 x = xm
         return x
@@ -379,6 +378,11 @@ class _Problem:
                         & (np.max(np.abs(snew - cur), axis=(1, 2)) <= _MSTEP))
                 x[lay.slices[("d", gi)]] = np.where(take[:, None, None], snew, cur).ravel()
         return x
+
+
+def _conj_form(mt: np.ndarray) -> bool:
+    """Whether :meth:`_Problem.hmatrix` forms ``conj(H)`` (zherk route) for this ``Mt``."""
+    return np.iscomplexobj(mt) and mt.flags.c_contiguous
 
 
 def _ct(a: np.ndarray) -> np.ndarray:

@@ -157,6 +157,7 @@ class _Loop:
         self.d = np.asarray(m.D, dtype=float)[:nd, :nd]
         self.sizes = sizes
         self.rep = np.repeat(np.arange(len(sizes)), sizes)
+        self.first = np.concatenate([[0], np.cumsum(sizes)[:-1]])  # first channel of each
         self.nd = nd
         self.nx = self.a.shape[0]
         self._modal = None
@@ -165,8 +166,7 @@ class _Loop:
     def block_groups(self) -> dict:
         """Channels of the repeated blocks grouped by size, and the off-block mask."""
         if self._groups is None:
-            first = np.concatenate([[0], np.cumsum(self.sizes)[:-1]])
-            by_size = [first[self.sizes == k][:, None] + np.arange(k)[None, :]
+            by_size = [self.first[self.sizes == k][:, None] + np.arange(k)[None, :]
                        for k in np.unique(self.sizes)]
             mask = self.rep[:, None] != self.rep[None, :]
             self._groups = {"by_size": by_size, "off_block": mask}
@@ -225,17 +225,30 @@ class _Loop:
         return float(np.max(np.linalg.eigvals(out[0]).real))
 
     def abscissa_grad(self, delta: np.ndarray):
+        """Spectral abscissa of the closed loop and its gradient over the parameters."""
+        out = self.pole_grad(delta)
+        return None if out is None else (float(out[0].real), out[1])
+
+    def pole_grad(self, delta: np.ndarray, target: complex | None = None):
+        """Return a closed-loop pole and the gradient of its real part over the parameters.
+
+        The pole is the rightmost one, or the one nearest ``target`` (to follow a pole);
+        ``d Re(lambda) / d delta_i = Re(y^H B~ E_i C~ x) / y^H x`` with ``E_i`` the
+        channels of parameter ``i``. None if the loop is ill-posed or has no state.
+        """
         out = self.closed(delta)
         if out is None or self.nx == 0:
             return None
         acl, bt, ct = out
         lam, yl, xr = sla.eig(acl, left=True, right=True)
-        k = int(np.argmax(lam.real))
+        k = int(np.argmax(lam.real) if target is None else np.argmin(np.abs(lam - target)))
         y, x = yl[:, k], xr[:, k]
         yx = np.vdot(y, x)
+        if yx == 0:
+            return None
         per = (y.conj() @ bt) * (ct @ x) / yx
         grad = np.bincount(self.rep, weights=per.real, minlength=len(self.sizes))
-        return float(lam[k].real), grad
+        return lam[k], grad
 
 
 # ---------------------------------------------------------------------------------------
@@ -388,6 +401,13 @@ def _search_starts(loop: _Loop, st, ws, ups, rng, restarts: int) -> list[np.ndar
     return starts
 
 
+def _local_maxima(ups: np.ndarray) -> list[int]:
+    """Return the indices of the local maxima of a curve sampled in order (ends included)."""
+    n = len(ups)
+    return [k for k in range(n) if ups[k] >= ups[max(k - 1, 0)]
+            and ups[k] >= ups[min(k + 1, n - 1)]]
+
+
 def _pole_starts(loop: _Loop, ws, ups, rho: float, nfreq: int = 6, per_freq: int = 2,
                  iters: int = 8) -> list[np.ndarray]:
     """Box vertices that push closed-loop poles near the mu peaks to the right.
@@ -406,8 +426,7 @@ def _pole_starts(loop: _Loop, ws, ups, rho: float, nfreq: int = 6, per_freq: int
     ups = np.asarray(ups, dtype=float)
     ok = np.isfinite(ups) & (ws > 0)
     ws, ups = ws[ok], ups[ok]
-    peaks = [k for k in range(len(ws)) if ups[k] >= ups[max(k - 1, 0)]
-             and ups[k] >= ups[min(k + 1, len(ws) - 1)]]
+    peaks = _local_maxima(ups)
     freqs: list[float] = []
     for k in sorted(peaks, key=lambda k: -ups[k]):
         if all(abs(np.log(ws[k] / f)) > 0.05 for f in freqs):
@@ -417,27 +436,12 @@ def _pole_starts(loop: _Loop, ws, ups, rho: float, nfreq: int = 6, per_freq: int
     poles = np.linalg.eigvals(loop.a)
     poles = poles[poles.imag >= 0]
     n = len(loop.sizes)
-
-    def grad(delta, target):
-        out = loop.closed(delta)
-        if out is None:
-            return None
-        acl, bt, ct = out
-        lam, yl, xr = sla.eig(acl, left=True, right=True)
-        k = int(np.argmin(np.abs(lam - target)))
-        y, x = yl[:, k], xr[:, k]
-        yx = np.vdot(y, x)
-        if yx == 0:
-            return None
-        per = (y.conj() @ bt) * (ct @ x) / yx
-        return lam[k], np.bincount(loop.rep, weights=per.real, minlength=n)
-
     out, seen = [], set()
     for w in freqs:
         for p0 in poles[np.argsort(np.abs(poles.imag - w))[:per_freq]]:
             d, target = np.zeros(n), p0
             for it in range(iters + 1):
-                res = grad(rho * d, target)
+                res = loop.pole_grad(rho * d, target)
                 if res is None:
                     break
                 target, g = res
@@ -585,7 +589,6 @@ def _polish_worst(loop: _Loop, blocks, rho: float, d: np.ndarray,
     is then searched again on the closed loop (its crossing can come earlier, at another
     frequency). Every candidate is accepted only from a closed-loop crossing.
     """
-    first = np.concatenate([[0], np.cumsum(loop.sizes)[:-1]])
     for _ in range(rounds):
         out = loop.closed(rho * d)
         if out is None:
@@ -598,7 +601,7 @@ def _polish_worst(loop: _Loop, blocks, rho: float, d: np.ndarray,
                     threads=None)
         if res.delta is None or not res.lower > (1.0 + 1e-9) / rho:
             break
-        new = np.real(np.diag(res.delta))[first]
+        new = np.real(np.diag(res.delta))[loop.first]
         nrm = float(np.max(np.abs(new)))
         if not 0 < nrm < rho:
             break
@@ -878,8 +881,7 @@ def _robstab(m, names, sizes, source, omega, tol, level_factor, seed, restarts, 
         recheck_top(count=3, rounds=1)
     # -- refine around the largest local maxima ---------------------------------------
     ws, ups = peak()
-    idx = [k for k in range(len(ws)) if ups[k] >= ups[max(k - 1, 0)]
-           and ups[k] >= ups[min(k + 1, len(ws) - 1)] and ups[k] > 0]
+    idx = [k for k in _local_maxima(ups) if ups[k] > 0]
     for k in sorted(idx, key=lambda k: -ups[k])[:3]:
         a, b = ws[max(k - 1, 0)], ws[min(k + 1, len(ws) - 1)]
         if b <= a:
