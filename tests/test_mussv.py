@@ -443,3 +443,31 @@ def test_warm_start_reuses_the_measured_curvature_ratio():
     # a warm start close to the optimum: within the tolerance of a cold solve (or below)
     cold = flexsat.mussv(m2, blocks, lower=False, tol=1e-3)
     assert r2.upper <= cold.upper * (1 + 2e-3)
+
+
+@pytest.mark.parametrize("seed, nblocks", [(3, 12), (4, 40), (5, 67)])
+def test_real_local_search_reaches_young_formula_from_a_poor_start(seed, nblocks):
+    """The real-mu local search (feasible linear-programming steps, ``_shrink_real``) from a
+    singularising but poor perturbation (the least-squares solution of lambda = 1) reaches the
+    exact rank-one real mu (Young 1994; Chen, Fan, Nett 1994); every iterate stays exactly
+    singularising, so the result is verified by ``sigma_min(I - M Delta)``."""
+    from flexsat.robust._lower import _Param, _shrink_real, make_singular, residual
+
+    rng = np.random.default_rng(seed)
+    blocks = [[-int(k), 0] for k in rng.integers(1, 4, nblocks)]
+    n = sizes(blocks)[0]
+    a, b = crandn(rng, n), crandn(rng, n)
+    m = np.outer(a, b.conj())
+    exact = young_rank_one(a, b, blocks)
+    par = _Param(parse_blocks(blocks))
+    # lambda(M Delta(p)) = sum_b p_b z_b (rank one): the least-squares solution of
+    # lambda = 1 is singularising and far from the optimum in the max norm
+    z = np.array([par.jacobian(b, a)[i] for i in range(par.size)])
+    p0 = np.linalg.lstsq(np.vstack([z.real, z.imag]), np.array([1.0, 0.0]), rcond=None)[0]
+    start = make_singular(m, par, p0, maxit=8)
+    assert start is not None and residual(m, start[1]) <= 1e-11 * np.abs(m).max()
+    assert 1.0 / par.norm(start[0]) < 0.9 * exact  # a poor start
+    p = _shrink_real(m, par, start[0])
+    assert p is not None
+    assert 1.0 / par.norm(p) == pytest.approx(exact, rel=1e-6)
+    assert residual(m, par.delta(p)) <= 1e-11 * max(1.0, np.abs(m).max())

@@ -20,8 +20,9 @@ Steps implemented here:
    parameters ``p`` of the structure, from eigenvalue derivatives
    ``d lambda = y^H M dDelta x / (y^H x)``: it converges quadratically to an exactly
    singular ``Delta`` near the candidate. For purely real structures, seeded random vertex
-   restarts feed candidates, and a local search (SLSQP on ``min t`` s.t. ``|delta_i| <= t``,
-   ``lambda(M Delta(delta)) = 1``) shrinks ``||Delta||``.
+   restarts feed candidates, and a local search (feasible sequential linear programming
+   on ``min t`` s.t. ``|delta_i| <= t``, ``lambda(M Delta(delta)) = 1``) shrinks
+   ``||Delta||``.
 4. Verification: a perturbation is returned only if it belongs to the structure and
    ``sigma_min(I - M Delta)`` is at round-off level.
 """
@@ -32,7 +33,7 @@ from dataclasses import dataclass
 
 import numpy as np
 import scipy.linalg as sla
-from scipy.optimize import minimize
+from scipy.optimize import linprog
 
 from ._structure import COMPLEX, FULL, REAL, Structure
 
@@ -353,42 +354,75 @@ def _candidates(m, par: _Param, q: np.ndarray, ncand: int):
     return out
 
 
-def _shrink_real(m, par: _Param, p: np.ndarray, maxiter: int = 40):
-    """SLSQP local search: ``min t`` s.t. ``|delta_i| <= t``, ``lambda(M Delta) = 1``."""
+def _shrink_real(m, par: _Param, p: np.ndarray, maxiter: int = 40, trip=None,
+                 rtol: float = 1e-8):
+    """Shrink a singularising real perturbation: ``min |delta|_inf`` s.t. ``lambda(M Delta) = 1``.
+
+    Feasible sequential linear programming with a trust region (Fletcher, *Practical
+    Methods of Optimization*, 2nd ed., Wiley 1987, s. 14.5): at a point where
+    ``lambda(M Delta(p)) = 1``, the linear program
+
+    ``min_h t`` s.t. ``-t <= p_i + h_i <= t``, ``J h = -(lambda - 1)``, ``|h_i| <= r t``,
+
+    with ``J`` the eigenvalue derivative ``y^H M dDelta x / (y^H x)`` (real and imaginary
+    parts: 2 equations), gives a step; Gauss-Newton (:func:`make_singular`, continued by
+    inverse iteration) brings ``p + h`` back onto ``lambda = 1``, and the step is kept
+    when ``|delta|_inf`` decreased (else ``r`` shrinks). Every iterate is exactly
+    singularising, so a stop at any iteration still gives a valid lower bound. The
+    solutions of this min-max problem are mostly vertices (all but two ``|delta_i|``
+    equal to ``t``), where linear steps converge fast; SLSQP on the same problem stalls
+    far from them on large structures. Stops when the predicted decrease is below
+    ``rtol`` times ``t``. Returns the parameters (None if ``p`` is not singularising).
+    """
     k = par.size
-    t0 = par.norm(p)
-
-    memo: dict = {"key": None, "trip": None}
-
-    def triple(z):  # SLSQP asks for the value and the Jacobian at the same points
-        key = z[:k].tobytes()
-        if key != memo["key"]:
-            memo["trip"] = _eig_near_one(par.times(m, z[:k]), memo["trip"])
-            memo["key"] = key
-        return memo["trip"]
-
-    def cons_eq(z):
-        lam, _, _ = triple(z)
-        return np.array([lam.real - 1.0, lam.imag])
-
-    def cons_eq_jac(z):
-        lam, y, x = triple(z)
-        yx = np.vdot(y, x)
-        u = m.conj().T @ y / np.conj(yx)
-        jac = par.jacobian(u, x)
-        return np.hstack([np.vstack([jac.real, jac.imag]), np.zeros((2, 1))])
-
-    a_ineq = np.vstack([np.hstack([-np.eye(k), np.ones((k, 1))]),
-                        np.hstack([np.eye(k), np.ones((k, 1))])])
-    cons = [{"type": "eq", "fun": cons_eq, "jac": cons_eq_jac},
-            {"type": "ineq", "fun": lambda z: a_ineq @ z, "jac": lambda z: a_ineq}]
-    z0 = np.concatenate([p, [t0]])
-    try:
-        res = minimize(lambda z: z[-1], z0, jac=lambda z: np.eye(k + 1)[-1], method="SLSQP",
-                       constraints=cons, options={"maxiter": maxiter, "ftol": 1e-12})
-    except (ValueError, np.linalg.LinAlgError):  # pragma: no cover - defensive
+    if trip is None:
+        out = make_singular(m, par, p, maxit=8, return_trip=True)
+        if out is None or abs(out[2][0] - 1.0) > 1e-10:
+            return None
+        p, trip = out[0], out[2]
+    t = par.norm(p)
+    if not (t > 0 and np.isfinite(t)):
         return None
-    return res.x[:k]
+    eye = np.eye(k)
+    ones = np.ones((k, 1))
+    a_ub = np.vstack([np.hstack([eye, -ones]), np.hstack([-eye, -ones])])
+    cost = np.zeros(k + 1)
+    cost[-1] = 1.0
+    r = 0.3
+    mh = m.conj().T
+    for _ in range(maxiter):
+        lam, y, x = trip
+        yx = np.vdot(y, x)
+        if yx == 0:
+            break
+        jac = par.jacobian(mh @ y / np.conj(yx), x)
+        a_eq = np.hstack([np.vstack([jac.real, jac.imag]), np.zeros((2, 1))])
+        b_eq = -np.array([lam.real - 1.0, lam.imag])
+        bounds = [(-r * t, r * t)] * k + [(0.0, None)]
+        lp = linprog(cost, A_ub=a_ub, b_ub=np.concatenate([-p, p]), A_eq=a_eq, b_eq=b_eq,
+                     bounds=bounds, method="highs")
+        if lp.status != 0:
+            r *= 0.3
+            if r < 1e-6:
+                break
+            continue
+        pred = t - lp.x[-1]
+        if pred <= rtol * t:
+            break
+        out = make_singular(m, par, p + lp.x[:k], maxit=8, trip0=trip, return_trip=True)
+        tn = np.inf
+        if out is not None and abs(out[2][0] - 1.0) <= 1e-10 and np.all(np.isfinite(out[0])):
+            tn = par.norm(out[0])
+        if tn < t:
+            p, trip = out[0], out[2]
+            if t - tn > 0.5 * pred:
+                r = min(2.0 * r, 1.0)
+            t = tn
+        else:
+            r *= 0.3
+            if r < 1e-6:
+                break
+    return p
 
 
 def lower_bound(m: np.ndarray, st: Structure, *, seed: int = 0, restarts: int = 4,

@@ -3,7 +3,8 @@
 At each frequency the smallest real perturbation of the structure that makes
 ``I - M(jw) Delta`` singular (a closed-loop pole at ``jw``) is searched locally: Gauss-Newton
 with minimum-norm steps on ``lambda(M Delta) = 1`` makes a start exactly singularising,
-then SLSQP on ``min t`` s.t. ``|delta_i| <= t``, ``lambda(M Delta(delta)) = 1`` shrinks it
+then feasible sequential linear programming on ``min t`` s.t. ``|delta_i| <= t``,
+``lambda(M Delta(delta)) = 1`` shrinks it
 (:mod:`flexsat.robust._lower`). The starts are the solutions at the neighbouring
 frequencies (a forward and a backward sweep: the worst perturbation moves continuously
 with ``w`` between the points where it jumps), the power-iteration candidates of the
@@ -59,7 +60,7 @@ def _refine(mn: np.ndarray, par: _Param, p0: np.ndarray, shrink: bool, trip=None
     if nrm == 0:
         return None
     if shrink and par.size > 1:
-        p2 = _shrink_real(mn, par, p)
+        p2 = _shrink_real(mn, par, p, trip=trip)
         if p2 is not None and np.all(np.isfinite(p2)):
             out2 = make_singular(mn, par, p2, trip0=trip, return_trip=True, loose=True)
             if out2 is not None:
@@ -78,7 +79,7 @@ def lower_curve(ms: np.ndarray, st: Structure, *, scalings: list | None = None,
 
     Phases: (1) the seeds and the power-iteration candidates (at the points ``power``),
     then the neighbours' solutions everywhere (a forward and a backward sweep), made
-    singularising by Gauss-Newton; (2) the SLSQP shrinking at the ``max_shrink`` most
+    singularising by Gauss-Newton; (2) the local shrinking at the ``max_shrink`` most
     promising points (the seeds and the largest ``weight * lower`` local maxima; every
     point when ``max_shrink >= nw``); (3) continuation sweeps from the improved points,
     each chain followed while it improves the next point.
@@ -98,7 +99,7 @@ def lower_curve(ms: np.ndarray, st: Structure, *, scalings: list | None = None,
     power : iterable of int, optional
         Points where the power iteration makes starts (default: all).
     max_shrink : int
-        Number of points where the local search (SLSQP) runs.
+        Number of points where the local search (:func:`_shrink_real`) runs.
     seed : int
         Seed of ``numpy.random.default_rng`` for the power iteration.
     ncand : int

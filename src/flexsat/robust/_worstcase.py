@@ -199,10 +199,11 @@ def _polish_worst(loop: _Loop, blocks, rho: float, d: np.ndarray,
     """Shrink a destabilising ``rho d`` at its crossing frequency (matrix local search).
 
     At the frequency ``w`` of the crossing pole, ``I - M(jw) Delta(rho d)`` is singular;
-    the real-mu local search of :func:`flexsat.mussv` (SLSQP on ``lambda(M Delta) = 1``,
-    minimum ``|delta|_inf``) finds a smaller singularising perturbation there, whose ray
-    is then searched again on the closed loop (its crossing can come earlier, at another
-    frequency). Every candidate is accepted only from a closed-loop crossing.
+    the real-mu local search of :func:`flexsat.mussv` (linear programming steps on
+    ``lambda(M Delta) = 1``, minimum ``|delta|_inf``) finds a smaller singularising
+    perturbation there, whose ray is then searched again on the closed loop (its crossing
+    can come earlier, at another frequency). Every candidate is accepted only from a
+    closed-loop crossing.
     """
     for _ in range(rounds):
         out = loop.closed(rho * d)
