@@ -731,6 +731,12 @@ class Analysis:
         if worst is not None and not worst.get("ill_posed") and 0 < self.wc_freq < np.inf:
             k = int(np.argmin(np.abs(ws - self.wc_freq)))
             seeds[k] = np.array([worst["normalized"][n] for n in self.names])
+        elif worst is not None and worst.get("ill_posed"):
+            # det(I - D11 Delta) = 0 and M11(j w) -> D11: the ill-posed worst case nearly
+            # singularises M11 at the highest grid frequency; continued from there down
+            fin = np.nonzero(np.isfinite(ws) & (ws > 0))[0]
+            if fin.size:
+                seeds[int(fin[-1])] = np.array([worst["normalized"][n] for n in self.names])
         for w, d in self.extra_seeds.items():  # disproofs found during certification
             seeds.setdefault(int(np.argmin(np.abs(ws - w))), d)
         curve, deltas = _lower_over_grid(self.loop, self.st, ws, self.ups, self.evals,
