@@ -85,3 +85,30 @@ def test_hinfnorm_runs_with_one_thread(two_threads, monkeypatch):
     flexsat.hinfnorm(sys)
     assert seen and all(set(c) == {1} for c in seen)
     assert max(blas_counts()) == 2
+
+
+
+def test_full_order_design_runs_its_checks_with_one_thread(two_threads, monkeypatch):
+    """The study's steps set the count themselves: the margins of a full-order design
+    (Schur forms, eigenvalues outside any norm kernel) ran with two threads in a plain
+    session, 41-190 s instead of 5 s beside another busy process."""
+    monkeypatch.delenv("FLEXSAT_BLAS_THREADS", raising=False)
+    from flexsat.aocs import design
+    from flexsat.aocs.problems import axis_inertias, disturbance_rejection_problem
+    from flexsat.aocs.weights import AxisSpec
+
+    model = flexsat.angular_model(flexsat.examples.benchmark_spacecraft())
+    specs = [AxisSpec(2 * np.pi * 0.1, 0.7, j) for j in axis_inertias(model)]
+    prob = disturbance_rejection_problem(model, specs)
+    seen = []
+    original = design.loop_margins
+
+    def spy(*args, **kw):
+        seen.append(blas_counts())
+        return original(*args, **kw)
+
+    monkeypatch.setattr(design, "loop_margins", spy)
+    res = design.full_order_design(prob, specs)
+    assert res.gamma > 0
+    assert seen and all(set(c) == {1} for c in seen)
+    assert max(blas_counts()) == 2

@@ -29,6 +29,7 @@ from flexsat.aocs.margins import loop_margins
 from flexsat.aocs.problems import AXES, StandardProblem, rolloff_problem
 from flexsat.aocs.results import AxisController, AxisLoop, DesignResult, RolloffTemplate
 from flexsat.aocs.weights import AxisSpec, pd_gains
+from flexsat.lti._threads import blas_threads
 
 __all__ = [
     "initial_controller",
@@ -307,6 +308,7 @@ def axis_controllers(controller: control.StateSpace, order_per_axis: int | None
     return out
 
 
+@blas_threads()
 def check_design(name: str, role: str, method: str, order: int | None,
                  specs: list[AxisSpec], problems: list[StandardProblem],
                  templates: list[RolloffTemplate] | None, gamma: float, time_s: float,
@@ -372,6 +374,7 @@ def check_design(name: str, role: str, method: str, order: int | None,
                         note=note, success=stable, message=message)
 
 
+@blas_threads()
 def structured_design(name: str, role: str, problems: list[StandardProblem],
                       specs: list[AxisSpec], templates: list[RolloffTemplate] | None,
                       tunable, synthesis, stable_controller: bool) -> DesignResult:
@@ -459,6 +462,7 @@ def regularized_plant(problem: StandardProblem, eps: float,
     return control.ss(a, b, c, d)
 
 
+@blas_threads()
 def full_order_design(problem: StandardProblem, specs: list[AxisSpec]) -> DesignResult:
     """Design the full-order SB10AD reference (on the plant, or a regularised plant).
 

@@ -46,6 +46,7 @@ from flexsat.aocs.problems import axis_inertias, disturbance_rejection_problem
 from flexsat.aocs.results import DesignResult, StudyResult
 from flexsat.aocs.study_config import DesignSpec, StudyConfig
 from flexsat.aocs.weights import AxisSpec
+from flexsat.lti._threads import blas_threads
 from flexsat.spacecraft.description import Spacecraft
 
 __all__ = [
@@ -109,6 +110,7 @@ def _axis_specs(config: StudyConfig, spec: DesignSpec, inertias: np.ndarray) -> 
 
 
 
+@blas_threads()
 def run_study(config: StudyConfig, base: Path | None = None,
               progress: Progress | None = None) -> StudyResult:
     """Run the design study (module docstring).

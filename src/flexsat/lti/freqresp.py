@@ -29,6 +29,8 @@ import numpy as np
 import scipy.linalg as sla
 from numpy.typing import ArrayLike, NDArray
 
+from flexsat.lti._threads import blas_threads
+
 __all__ = ["freqresp", "FrequencyEvaluator", "ModalForm", "modal_form", "MODAL_COND"]
 
 MODAL_COND = 1e7
@@ -158,6 +160,7 @@ class FrequencyEvaluator:
         1e-5 between the two).
     """
 
+    @blas_threads()
     def __init__(self, sys: control.StateSpace | None = None, method: str = "auto", *,
                  abcd: tuple | None = None, modal: ModalForm | None = None,
                  balance: bool = True) -> None:
@@ -199,6 +202,7 @@ class FrequencyEvaluator:
         self.cz = (c * scale[None, :]) @ z
         self.zb = z.conj().T @ (b / scale[:, None])
 
+    @blas_threads()
     def response(self, omega: ArrayLike) -> NDArray[np.complex128]:
         """Return ``G(j omega)`` as an array ``(nw, noutputs, ninputs)``.
 

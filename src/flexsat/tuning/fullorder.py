@@ -22,6 +22,7 @@ from typing import NamedTuple
 import control
 import numpy as np
 
+from flexsat.lti._threads import blas_threads
 from flexsat.lti.convert import as_statespace
 from flexsat.lti.norms import hinfnorm
 
@@ -86,6 +87,7 @@ _SB10AD_INFO = {
 }
 
 
+@blas_threads()
 def hinfsyn(plant: control.StateSpace, nmeas: int, ncon: int, *,
             gtol: float = 1e-8) -> HinfsynResult:
     """Optimal full-order H-infinity controller of a partitioned plant (SLICOT SB10AD).
