@@ -44,6 +44,7 @@ def run() -> dict:
     out["lower_over_upper"] = lower_over_upper(
         {"omega": entry.mu.omega, "lower": entry.mu.lower, "upper": entry.mu.upper})
     out["at_critical_frequency"] = _bounds_at_critical(sc, controller, specs, entry)
+    out["lower_over_cold_upper"] = lower_over_cold_upper(sc, controller, specs, entry)
     out["tight"] = tight(sc, controller, specs)
     return out
 
@@ -88,6 +89,37 @@ def lower_over_upper(mu: dict) -> dict:
             "median_ratio": float(np.median(ratio)), "max_lower": float(lo.max()),
             "fraction_lower_nonzero": float(np.mean(lo[ws_pos(mu)] > 0)),
             "target_fraction": 0.9}
+
+
+def lower_over_cold_upper(sc, controller, specs, entry,
+                          targets=(0.365, 13.5, 73.7, 266.4, 1256.9)) -> dict:
+    """The lower curve against a cold 3000-iteration upper bound at a few grid points.
+
+    The analysis refines its upper bounds only as far as its decision needs (the goal's
+    level, or the peak's), so `lower_over_upper` mostly measures that level. Here the
+    lower bound of the curve at the grid point nearest each target frequency is divided
+    by a cold ``mussv`` upper bound with 3000 iterations at that point (untimed): how
+    close the lower bound is to the value itself. Measured (this commit): ratios 0.96,
+    0.59, 0.78, 0.47, 0.98 on the nominal loop.
+    """
+    import numpy as np
+
+    from flexsat.aocs.worst_case import uncertain_closed_loop
+    from flexsat.robust._loop import _Loop
+
+    cl, blocks = uncertain_closed_loop(sc, controller, specs, Avionics())
+    sizes = np.array([r for _, r in blocks])
+    loop = _Loop(cl, sizes)
+    w = np.asarray(entry.mu.omega, dtype=float)
+    lo = np.asarray(entry.mu.lower, dtype=float)
+    out = {}
+    for target in targets:
+        k = int(np.nanargmin(np.abs(np.where(np.isfinite(w), w, np.nan) - target)))
+        up = flexsat.mussv(loop.freqresp(np.array([w[k]]))[0], [[-int(r), 0] for r in sizes],
+                           lower=False, maxiter=3000).upper
+        out[f"{w[k]:.6g}"] = {"lower": float(lo[k]), "cold_upper": float(up),
+                              "ratio": float(lo[k] / up)}
+    return out
 
 
 def ws_pos(mu: dict):

@@ -455,3 +455,27 @@ def test_refine_disproved_false_keeps_a_valid_bracket():
         assert lo <= 0.5 + 1e-9 and hi == pytest.approx(0.5, rel=1e-6)
         assert abs(res.worst_case["normalized"]["a"]) == pytest.approx(0.5, rel=1e-6)
         assert ("disproved" in res.message) is (not refine)
+
+
+def test_tight_mode_solves_further_the_bounds_that_its_bracket_needs(monkeypatch):
+    """``margin_goal=None``: no certified margin may depend on where an iteration budget
+    ran out. With 2 iterations per bound the certificate alone leaves a 4.9 % bracket;
+    the bounds above the level of a 2 % bracket are solved further (``tighten``) and the
+    bracket closes to within 2 %, still around the exact margin (real mu of the cubic
+    family, closed form)."""
+    from scipy.optimize import minimize_scalar
+
+    from flexsat.robust import _analysis
+
+    par = (6.0, 11.0, 6.0, 1.0, 2.0, 1.5)
+    peak = minimize_scalar(lambda x: -cubic3_real_mu(x, *par), bounds=(2.0, 2.6),
+                           method="bounded", options={"xatol": 1e-10})
+    true_margin = -1.0 / peak.fun
+    res = flexsat.robstab(cubic3_lfr(*par), margin_goal=None, maxiter=2)
+    assert res.certified
+    assert res.margin.lower <= true_margin <= res.margin.upper * (1 + 1e-8)
+    assert res.margin.upper / res.margin.lower <= 1.02
+    assert res.info["tightened"] > 0
+    monkeypatch.setattr(_analysis.Analysis, "tighten", lambda self: None)
+    loose = flexsat.robstab(cubic3_lfr(*par), margin_goal=None, maxiter=2)
+    assert loose.margin.upper / loose.margin.lower > 1.03

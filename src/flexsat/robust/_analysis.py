@@ -52,6 +52,8 @@ _ROUGH_ITERS = 15
 # its local search runs (the other points get the neighbours' perturbations)
 _LOWER_POWER_POINTS = 8
 _LOWER_SHRINK_POINTS = 6
+# tight mode (no goal): the margin bracket aimed at, relative (Analysis.tighten)
+_TIGHT_GAP = 0.02
 _BLOCKER_POINTS = 8  # largest bounds above the goal searched for a disproof before push_below
 # fraction of the goal's level that a bound must reach to be accepted without more work
 # (the slack widens the certified frequency interval around the point)
@@ -211,9 +213,11 @@ class Analysis:
         t4 = time.perf_counter()
         self.lower_bounds()
         t5 = time.perf_counter()
+        self.tighten()
+        t6 = time.perf_counter()
         self.times = {"time_grid_s": t1 - t0, "time_peak_refine_s": t2 - t1,
                       "time_certify_s": t3 - t2, "time_worst_case_s": t4 - t3,
-                      "time_lower_bound_s": t5 - t4}
+                      "time_lower_bound_s": t5 - t4, "time_tighten_s": t6 - t5}
         return self.result()
 
     def unstable_result(self) -> RobstabResult:
@@ -758,6 +762,54 @@ class Analysis:
         self.wc_freq = float(abs(pl[j].imag))
         self.worst = self.worst_case_entry(delta, pl, j, self.wc_freq)
         self.message.append(f"worst case from the mu lower bound at {ws[k]:.6g} rad/s")
+
+    def tighten(self, gap: float = _TIGHT_GAP, iters: int = 4) -> None:
+        """Tightest bounds (no goal): solve further the bounds a narrow bracket needs.
+
+        With a verified worst case at ``margin_upper``, a certificate at the mu level
+        ``(1 + gap) / margin_upper`` brackets the margin within ``gap``. The upper bounds
+        above that level are re-solved with ``iters`` times the iterations (cold, then
+        from lowered neighbours: :meth:`push_below`), and the axis is certified again;
+        the new certificate replaces the old one only when it covers ``[0, inf]`` at a
+        lower level. On the large spacecraft loops the D,G solver is far from converged
+        after its default iterations away from the peak, and the loosest of those bounds
+        set the certified margin (spacecraft A nominal loop: 46 bounds above the level,
+        e.g. 0.581, 0.554 and 0.465 with 300, 800 and 3000 iterations at 376 rad/s; the
+        certified margin 1.513 -> 1.699 against the verified 1.767, in 234 s more).
+        The curves keep their points; their upper bounds are the lowered ones.
+        """
+        if (self.goal is not None or self.disproved or not np.isfinite(self.margin_upper)
+                or self.margin_upper <= 0):
+            return
+        target = (1.0 + gap) / (self.margin_upper * self.level_factor)
+        if self.certified and self.level <= target * self.level_factor:
+            return
+        saved = self.maxiter
+        self.maxiter = iters * saved
+        try:
+            pushed = self.push_below(target, count=4 * self.max_points)
+            if not pushed:
+                return
+            self.counts["tightened"] = pushed
+            ws, ups = self.peak()
+            top = max(float(ups.max()), self.dc_up)
+            intervals, gaps, level, top, rounds = self.certify(
+                self.level_of(top), top, max(1, self.max_points // 2))
+        finally:
+            self.maxiter = saved
+        self.counts["rounds"] += rounds
+        # the curves: the same points, with the lowered bounds (w = 0 stays the DC bound)
+        self.ups = np.array([self.evals[float(w)].upper if float(w) in self.evals and k
+                             else u for k, (w, u) in enumerate(zip(self.ws, self.ups,
+                                                                   strict=True))])
+        if gaps or (self.certified and level >= self.level):
+            return
+        self.intervals, self.level, self.certified = intervals, level, True
+        self.margin_lower = 1.0 / level
+        self.top = float(self.ups.max())
+        self.w_peak = float(self.ws[int(np.argmax(self.ups))])
+        self.message.append(f"{pushed} bounds above the level of a {100 * gap:g} % bracket "
+                            f"solved further ({iters}x the iterations)")
 
     def result(self) -> RobstabResult:
         """Assemble the result: margin bracket, worst case and curves."""
