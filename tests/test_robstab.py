@@ -479,3 +479,17 @@ def test_tight_mode_solves_further_the_bounds_that_its_bracket_needs(monkeypatch
     monkeypatch.setattr(_analysis.Analysis, "tighten", lambda self: None)
     loose = flexsat.robstab(cubic3_lfr(*par), margin_goal=None, maxiter=2)
     assert loose.margin.upper / loose.margin.lower > 1.03
+
+
+def test_lower_curve_continuation_crosses_a_point_without_solution():
+    """One real parameter: ``det(1 - m delta) = 0`` needs ``m`` real, and then
+    ``mu = |m|`` exactly. A point with complex ``m`` has no solution; the continuation
+    from the only seed (at the first point) carries over it to the points beyond."""
+    from flexsat.robust._structure import parse_blocks
+    from flexsat.robust._sweep import lower_curve
+
+    ms = np.array([2.0, 2.1, 1j, 2.2, 2.3], dtype=complex).reshape(5, 1, 1)
+    res = lower_curve(ms, parse_blocks([[-1, 0]]), seeds={0: np.array([0.5])}, power=[],
+                      max_shrink=0)
+    assert [r.lower for r in res] == pytest.approx([2.0, 2.1, 0.0, 2.2, 2.3], rel=1e-12)
+    assert res[2].delta is None

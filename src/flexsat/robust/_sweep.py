@@ -120,6 +120,8 @@ def lower_curve(ms: np.ndarray, st: Structure, *, scalings: list | None = None,
     scale = np.array([max(float(np.abs(m).max()), 1e-300) for m in ms])
     # best[k]: (norm of delta for ms[k], parameters for ms[k], how, eigen-triple)
     best: list[tuple | None] = [None] * nw
+    # the solutions a better one replaced: the fallbacks of the final verification
+    replaced: list[list[tuple]] = [[] for _ in range(nw)]
 
     def consider(k: int, p_phys: np.ndarray, how: str, shrink: bool = False,
                  trip=None) -> bool:
@@ -129,6 +131,8 @@ def lower_curve(ms: np.ndarray, st: Structure, *, scalings: list | None = None,
         nrm, p, trip = got
         nrm /= scale[k]
         if best[k] is None or nrm < best[k][0] * (1 - 1e-9):
+            if best[k] is not None:
+                replaced[k].append(best[k])
             best[k] = (nrm, p / scale[k], how + (" + local search" if shrink else ""), trip)
             return True
         return False
@@ -140,11 +144,14 @@ def lower_curve(ms: np.ndarray, st: Structure, *, scalings: list | None = None,
         """
         for order, step in ((range(1, nw), -1), (range(nw - 2, -1, -1), 1)):
             live = set(range(nw)) if fresh is None else set(fresh)
+            last = None  # the nearest point behind with a solution: chains cross failures
             for k in order:
                 src = k + step
-                if best[src] is None or src not in live:
+                if best[src] is not None and src in live:
+                    last = src
+                if last is None:
                     continue
-                if consider(k, best[src][1], "continuation", k in shrink_at, best[src][3]):
+                if consider(k, best[last][1], "continuation", k in shrink_at, best[last][3]):
                     live.add(k)
 
     seeds = {int(k): np.asarray(v, dtype=float) for k, v in (seeds or {}).items()}
@@ -180,16 +187,29 @@ def lower_curve(ms: np.ndarray, st: Structure, *, scalings: list | None = None,
             improved.add(k)
     # phase 3: spread the shrunk perturbations while they improve the neighbours
     sweeps(set(), improved | set(seeds))
-    out = []
-    for k in range(nw):
-        if best[k] is None:
-            out.append(LowerResult(0.0, None, np.inf, "none verified"))
-            continue
-        nrm, p, how, _ = best[k]
-        d = par.delta(p)
-        res = residual(ms[k], d)
-        if res > _VERIFY_TOL * max(1.0, float(np.linalg.norm(ms[k] @ d, 2))):
-            out.append(LowerResult(0.0, None, np.inf, "perturbation failed verification"))
-            continue
-        out.append(LowerResult(1.0 / nrm, d, res, how))
-    return out
+    return [_verified(ms[k], par, scale[k], best[k], replaced[k]) for k in range(nw)]
+
+
+def _verified(m: np.ndarray, par: _Param, scale: float, best: tuple | None,
+              replaced: list[tuple]) -> LowerResult:
+    """Return the smallest candidate that passes the final check, polished first.
+
+    The sweeps accept a Gauss-Newton solution at ``|lambda - 1| <= 1e-8``; a few strict
+    steps bring it to round-off before ``sigma_min(I - M Delta)`` is tested. A candidate
+    that still fails gives way to the one it had replaced (a verified bound beats none).
+    """
+    if best is None:
+        return LowerResult(0.0, None, np.inf, "none verified")
+    for nrm, p, how, trip in sorted([best, *replaced], key=lambda c: c[0]):
+        cands = [p]
+        out = make_singular(m / scale, par, p * scale, maxit=6, trip0=trip)
+        if out is not None and np.all(np.isfinite(out[0])):
+            cands.insert(0, out[0] / scale)
+        for q in cands:
+            d = par.delta(q)
+            res = residual(m, d)
+            nq = par.norm(q)
+            if (0 < nq <= nrm * (1 + 1e-6)
+                    and res <= _VERIFY_TOL * max(1.0, float(np.linalg.norm(m @ d, 2)))):
+                return LowerResult(1.0 / nq, d, res, how)
+    return LowerResult(0.0, None, np.inf, "perturbation failed verification")
