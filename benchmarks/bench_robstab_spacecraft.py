@@ -99,8 +99,10 @@ def lower_over_cold_upper(sc, controller, specs, entry,
     level, or the peak's), so `lower_over_upper` mostly measures that level. Here the
     lower bound of the curve at the grid point nearest each target frequency is divided
     by a cold ``mussv`` upper bound with 3000 iterations at that point (untimed): how
-    close the lower bound is to the value itself. Measured (this commit): ratios 0.96,
-    0.59, 0.78, 0.47, 0.98 on the nominal loop.
+    close the lower bound is to the value itself. Measured on the nominal loop (cold
+    bounds 0.107, 0.170, 0.125, 0.224, 0.562): ratios 0.01, 0.58, 0.71, 0.40, 0.17; a
+    multi-start local search at 1257 rad/s reaches 0.55 (0.98), so the lower curve is
+    still weak where no chain of the continuation reaches the right perturbation.
     """
     import numpy as np
 
