@@ -102,3 +102,31 @@ def test_campaign_figures_from_the_result_alone(pieces, tmp_path):
         assert (tmp_path / "f.png").stat().st_size > 1000
     with pytest.raises(ValueError, match="metric"):
         worst_samples_figure(mc, metric="nope")
+
+
+
+def test_study_field_wcgain_branch_reaches_wcgain(pieces, monkeypatch):
+    # [robustness] wcgain_branch: validated (>= 0, default 0) and passed as wcgain's
+    # branch by the study's worst-case gains step
+    import flexsat.robust.wcgain as wg
+    from flexsat.aocs.study_config import RobustnessConfig, StudyError, validate_study
+    from flexsat.aocs.worst_case_gains import study_channel_gains
+
+    assert RobustnessConfig().wcgain_branch == 0
+    base = {"nominal": {"bandwidth": [0.1, 0.1, 0.1], "order": 2}}
+    with pytest.raises(StudyError, match="wcgain_branch"):
+        validate_study({**base, "robustness": {"wcgain_branch": -1}})
+    config = validate_study({**base, "robustness": {"worst_case_gains": True,
+                                                     "wcgain_branch": 3}})
+    seen = []
+    real = wg.wcgain
+
+    def spy(*args, **kwargs):
+        seen.append(kwargs.get("branch"))
+        return real(*args, **kwargs)
+
+    monkeypatch.setattr(wg, "wcgain", spy)
+    perf = study_channel_gains(pieces, "d", config.robustness)["performance"]
+    assert seen == [3]
+    assert perf["certified"] and perf["nominal"] <= perf["lower"] <= perf["upper"] <= \
+        1.05 * perf["lower"]

@@ -205,14 +205,14 @@ def run_study(config: StudyConfig, base: Path | None = None,
         for d in redesigns:
             designs[d.name] = d
         if config.robustness.worst_case_gains:
-            from flexsat.aocs.worst_case_gains import worst_case_channel_gains
+            from flexsat.aocs.worst_case_gains import study_channel_gains
 
             with timed("worst-case gains"):
                 for d in [final, *redesigns[-1:]]:
-                    d.worst_case_gains = worst_case_channel_gains(
+                    d.worst_case_gains = study_channel_gains(
                         {"spacecraft": sc, "controller": d.controller, "specs": d.specs,
                          "avionics": avionics, "channel_norms": d.channel_norms},
-                        d.name, box_scale=config.robustness.box_scale)
+                        d.name, config.robustness)
     with timed("time responses"):
         for design in designs.values():
             if design.controller is not None and design.stable:

@@ -156,6 +156,11 @@ class RobustnessConfig(_Strict):
         Also compute, for the final design(s), the worst-case value over the box of every
         channel they were tuned for (`flexsat.wcgain`; costly on large Delta blocks: about
         20 min on spacecraft A's 152 channels on this project's 2-core machine).
+    wcgain_branch : int
+        ``branch`` of `flexsat.wcgain` for those worst-case gains: the largest number of
+        sub-boxes of the parameter box per frequency in its branch and bound, >= 0 (0:
+        none). Tightens the upper bound where the scalings of the whole box are
+        conservative (spacecraft A's challenging loop: upper / lower 1.03 with 16, 67 without).
     box_scale : float
         Scale of the uncertainty box analysed, > 0: parameters range over ``nominal +-
         box_scale * radius`` (1: the description's box). A value above 1 widens the box
@@ -178,6 +183,7 @@ class RobustnessConfig(_Strict):
     max_points: Annotated[int, Field(ge=10, le=5000)] = 400
     box_scale: Annotated[float, Field(gt=0.0, le=100.0)] = 1.0
     worst_case_gains: bool = False
+    wcgain_branch: Annotated[int, Field(ge=0)] = 0
     widen_box: bool = False
     widen_factor: Annotated[float, Field(gt=1.0, le=2.0)] = 1.05
 

@@ -17,7 +17,7 @@ from typing import Any
 
 import numpy as np
 
-__all__ = ["worst_case_channel_gains"]
+__all__ = ["study_channel_gains", "worst_case_channel_gains"]
 
 
 def _pieces(result_or_pieces: Any, design: str | None):
@@ -54,7 +54,8 @@ def worst_case_channel_gains(result_or_pieces: Any, design: str | None = None, *
         Scale of the parameter box (``robustness.box_scale`` of the study; the worst-case
         parameters are normalised to the widened box, their physical values are exact).
     **options
-        Passed to `flexsat.wcgain` (``tol``, ``gap``, ``npts``, ``max_points``, ``seed``).
+        Passed to `flexsat.wcgain` (``tol``, ``gap``, ``npts``, ``max_points``, ``seed``,
+        ``branch``).
 
     Returns
     -------
@@ -107,6 +108,29 @@ def worst_case_channel_gains(result_or_pieces: Any, design: str | None = None, *
                                     "independent of the spacecraft's parameters",
                          "time_s": 0.0}
     return {k2: _plain(v) for k2, v in out.items()}
+
+
+def study_channel_gains(pieces: dict, design: str, robustness: Any) -> dict:
+    """Worst-case channel gains of a study's design with its ``[robustness]`` settings.
+
+    Parameters
+    ----------
+    pieces : dict
+        ``{"spacecraft", "controller", "specs", "avionics", "channel_norms"}`` of the
+        design (as :func:`worst_case_channel_gains`).
+    design : str
+        Name of the design (reported).
+    robustness : RobustnessConfig
+        The study's ``[robustness]`` table: ``box_scale`` and ``wcgain_branch`` (the
+        ``branch`` of `flexsat.wcgain`) are used.
+
+    Returns
+    -------
+    dict
+        As :func:`worst_case_channel_gains`.
+    """
+    return worst_case_channel_gains(pieces, design, box_scale=robustness.box_scale,
+                                    branch=robustness.wcgain_branch)
 
 
 def _plain(entry: dict) -> dict:
