@@ -264,6 +264,10 @@ class _Perf:
 _DC_BAND = 1e-8
 # quasi-Newton iterations of the first (rough) try at each frequency
 _ROUGH_ITERS = 15
+# split-structure solves start from the scalings of the nearest frequency evaluated (True)
+# or, as before, with a rough cold solve then from the previous full solve (False; kept
+# for the tests that compare the two)
+_NEIGHBOUR_WARM = True
 # relative shifts ``alpha I`` tried on the normalised D scaling of a certificate
 _SHIFTS = (0.0, 1e-4, 1e-2, 0.1, 0.3)
 
@@ -557,55 +561,83 @@ def _wcgain(perf: _Perf, names, source, omega, tol, gap, seed, restarts, npts, m
         so they prove wide intervals. The full-block scalings of the repeated blocks can
         be tighter but tend to an optimum at infinity (one direction of ``D`` orthogonal
         to ``M12(jw)`` at ``w`` only), which proves little beyond the point itself.
+
+        Each solve stops as soon as its bound proves the level (``atol``). The split
+        one starts from the split scalings of the nearest frequency evaluated so far (in
+        ``log w``; they vary slowly between neighbours), the full one from the previous
+        full solve.
         """
         ws = [float(w) for w in np.atleast_1d(ws) if float(w) not in evals]
         if not ws:
             return
         ms = perf.resp(np.array(ws))
         for w, mw in zip(ws, ms, strict=True):
-            b = level["beta"]
-            cands = []
-            if split_blocks is not None:
-                # a few quasi-Newton iterations first: far from the peak they prove the
-                # level already (valid bounds); the full solve only where they do not
-                for iters, warm in ((_ROUGH_ITERS, None), (maxiter, prev["split"])):
-                    r = mussv(_scaled(mw, nd, b), split_blocks, tol=tol, maxiter=iters,
-                              lower=False, warm=warm, atol=0.95, threads=None)
-                    bw = _beta_of(mw, nd, r.D, r.G) if r.upper <= 1.0 else None
-                    if bw is not None and bw <= b:
-                        break
-                if iters == maxiter:
-                    prev["split"] = r
-                if bw is not None:
-                    cands.append((r, bw))
-            if not cands or cands[0][1] > b:
-                r = mussv(_scaled(mw, nd, b), perf.blocks, tol=tol, maxiter=maxiter,
-                          lower=False, warm=prev["full"], atol=0.95, threads=None)
-                bw = _beta_of(mw, nd, r.D, r.G) if r.upper <= 1.0 else None
-                leaves = (branch_point(w, mw, r, b) if (bw is None or bw > b) and branch > 0
-                          else [])
-                if leaves is None:  # a sub-box centre is unstable: no finite bound
-                    prev["full"] = r
-                    unbounded[0] = True
-                    evals[w] = [(r, np.inf)]
-                    continue
-                if leaves:
-                    prev["full"] = r
-                    branched[w] = leaves
-                    bmax = max(lf.beta for lf in leaves)
-                    if bmax > level["beta"]:
-                        level["beta"] = (1.0 + gap / 2) * bmax
-                    evals[w] = sorted(cands + [(None, bmax)], key=lambda c: c[1])
-                    continue
-                if bw is None or bw > b:
-                    r, bw = beta_point(w, mw, r)
-                    if not np.isfinite(bw):
-                        unbounded[0] = True
-                    elif bw > level["beta"]:
-                        level["beta"] = (1.0 + gap / 2) * bw
-                prev["full"] = r
+            evaluate_point(w, mw)
+
+    def nearest(w: float, key: str):
+        """Return the result ``key`` stored at the evaluated frequency nearest ``w`` (log)."""
+        have = [w2 for w2, st in store.items() if st.get(key) is not None]
+        if not have:
+            return None, None
+        near = min(have, key=lambda w2: abs(np.log(max(w2, 1e-300) / max(w, 1e-300))))
+        return store[near][key], store[near]
+
+    def split_solve(w: float, mw: np.ndarray, b: float):
+        """Split-structure scalings proving ``b`` at ``w``: ``(result, b(w) or None)``."""
+        if _NEIGHBOUR_WARM:
+            warm, _ = nearest(w, "split")
+            plan = (((_ROUGH_ITERS, None), (maxiter, "rough")) if warm is None
+                    else ((maxiter, warm),))
+        else:  # a rough cold solve, then the full one from the previous full solve
+            plan = ((_ROUGH_ITERS, None), (maxiter, prev["split"]))
+        r = None
+        for iters, start in plan:
+            start = r if isinstance(start, str) else start  # "rough": from the first try
+            r = mussv(_scaled(mw, nd, b), split_blocks, tol=tol, maxiter=iters,
+                      lower=False, warm=start, atol=0.95, threads=None)
+            bw = _beta_of(mw, nd, r.D, r.G) if r.upper <= 1.0 else None
+            if bw is not None and bw <= b:
+                break
+        if iters == maxiter:
+            prev["split"] = r
+        return r, bw
+
+    def evaluate_point(w: float, mw: np.ndarray) -> None:
+        b = level["beta"]
+        cands = []
+        if split_blocks is not None:
+            r, bw = split_solve(w, mw, b)
+            store[w] = {"split": r}
+            if bw is not None:
                 cands.append((r, bw))
-            evals[w] = sorted(cands, key=lambda c: c[1])
+        if not cands or cands[0][1] > b:
+            r = mussv(_scaled(mw, nd, b), perf.blocks, tol=tol, maxiter=maxiter,
+                      lower=False, warm=prev["full"], atol=0.95, threads=None)
+            bw = _beta_of(mw, nd, r.D, r.G) if r.upper <= 1.0 else None
+            leaves = (branch_point(w, mw, r, b) if (bw is None or bw > b) and branch > 0
+                      else [])
+            if leaves is None:  # a sub-box centre is unstable: no finite bound
+                prev["full"] = r
+                unbounded[0] = True
+                evals[w] = [(r, np.inf)]
+                return
+            if leaves:
+                prev["full"] = r
+                branched[w] = leaves
+                bmax = max(lf.beta for lf in leaves)
+                if bmax > level["beta"]:
+                    level["beta"] = (1.0 + gap / 2) * bmax
+                evals[w] = sorted(cands + [(None, bmax)], key=lambda c: c[1])
+                return
+            if bw is None or bw > b:
+                r, bw = beta_point(w, mw, r)
+                if not np.isfinite(bw):
+                    unbounded[0] = True
+                elif bw > level["beta"]:
+                    level["beta"] = (1.0 + gap / 2) * bw
+            prev["full"] = r
+            cands.append((r, bw))
+        evals[w] = sorted(cands, key=lambda c: c[1])
 
     branched: dict[float, list[Box]] = {}  # w -> sub-boxes of the branch and bound
 
@@ -639,6 +671,7 @@ def _wcgain(perf: _Perf, names, source, omega, tol, gap, seed, restarts, npts, m
     split_blocks = (None if np.all(perf.sizes == 1) else
                     [[-1, 0]] * nd + [[perf.p, perf.p]])
     prev: dict = {"split": None, "full": None, "boxes": None, "history": {}}
+    store: dict[float, dict] = {}  # w -> its split and full results (warm starts)
     def dc_point():
         """``b(0)`` on the exactly rank-reduced real problem (``robust._rank``).
 
@@ -662,27 +695,37 @@ def _wcgain(perf: _Perf, names, source, omega, tol, gap, seed, restarts, npts, m
     poles = np.abs(np.linalg.eigvals(perf.a)) if perf.a.size else np.zeros(0)
     dc_band = _DC_BAND * float(np.min(poles[poles > 0], initial=1.0))
     b_dc = dc_point()
+    # certification of frequency intervals (at the level of the moment: an interval
+    # certified at a lower level stays valid at a higher one, Phi decreases in b)
+    intervals: dict[float, tuple[float, float, float]] = {}
+    loops: dict[float, _Loop] = {}
+
+    def certify(w: float) -> None:
+        beta = level["beta"]
+        if beta not in loops:
+            loops[beta] = perf.scaled_loop(beta)
+        lo = hi = w
+        for r, bw in evals[w]:
+            if np.isfinite(bw) and bw < beta:
+                lo2, hi2 = (branch_interval(w, beta) if r is None else
+                            _interval(loops[beta], r.D, r.G, w))
+                if _width(lo2, hi2, w) > _width(lo, hi, w):
+                    lo, hi = lo2, hi2
+        intervals[w] = (lo, hi, beta)
+
+    def covered(w: float) -> bool:
+        return any(lo < w < hi for lo, hi, _ in intervals.values())
+
     evaluate(grid)
-    # certification of frequency intervals at the final level
-    intervals: dict[float, tuple[float, float]] = {}
     rounds = 0
     n0 = len(evals)
     while not unbounded[0]:
-        beta = level["beta"]
-        loop = perf.scaled_loop(beta)
         for w in sorted(evals):
             if w in intervals and intervals[w][1] > intervals[w][0]:
                 continue  # certified at a lower level: still valid (Phi decreases in b)
-            if any(lo < w < hi for lo, hi, _ in intervals.values()):
+            if covered(w):
                 continue
-            lo = hi = w
-            for r, bw in evals[w]:
-                if np.isfinite(bw) and bw < beta:
-                    lo2, hi2 = (branch_interval(w, beta) if r is None else
-                                _interval(loop, r.D, r.G, w))
-                    if _width(lo2, hi2, w) > _width(lo, hi, w):
-                        lo, hi = lo2, hi2
-            intervals[w] = (lo, hi, beta)
+            certify(w)
         # intervals certified at a lower level stay valid at a higher one
         gaps = _covered_dc(_uncovered([(lo, hi) for lo, hi, _ in intervals.values()]),
                            b_dc < level["beta"], dc_band)
