@@ -43,7 +43,7 @@ def test_neighbour_warm_start_same_decision_and_sampling(system, monkeypatch):
     # dense sampling of the box (grid and corners): no gain above the certified bound
     names = [n for n, _ in system.blocks]
     worst = 0.0
-    for point in itertools.product(np.linspace(-1, 1, 7), repeat=len(names)):
+    for point in itertools.product(np.linspace(-1, 1, 9), repeat=len(names)):
         gam = flexsat.hinfnorm(system.substitute_normalized(
             dict(zip(names, point, strict=True)))).gamma
         assert gam <= warm.upper * (1 + 1e-9)
