@@ -10,6 +10,16 @@ With ``branch=16`` (branch and bound on the parameter box where the whole-box sc
 do not prove the level, ``robust._branch``); ``branched_frequencies`` gives the number of
 sub-boxes at each frequency that needed them. Measured here: [2.317, 2.387] certified
 (ratio 1.030) in 658 s, against [2.317, 154.8] in 559 s without branching.
+
+Session 21 (design gamma 1.5263, 205-210 frequencies, same bounds): the D,G kernel takes
+95 % of the time; by caller (instrumented run, 563 s): split-structure solves 285 s
+(60k evaluations), full-structure 100 s, branch and bound 113 s. Split solves warm
+started from the nearest frequency: 519 s (instrumented), the same bounds; this
+benchmark side by side with the previous code on a loaded machine (probe 2.7-3.1 ms):
+1219 s before, 1028 s after. The split
+scalings' optimum sits at 0.94-0.96 of the level at most frequencies from 4 to 300 rad/s
+(converged at 40 rad/s: 0.938), so each certificate needs a nearly converged solve;
+a looser level (``gap=0.045``, ratio 1.045) gave 467 s.
 """
 
 from __future__ import annotations
