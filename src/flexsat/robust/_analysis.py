@@ -802,12 +802,12 @@ class Analysis:
         self.ups = np.array([self.evals[float(w)].upper if float(w) in self.evals and k
                              else u for k, (w, u) in enumerate(zip(self.ws, self.ups,
                                                                    strict=True))])
+        self.top = float(self.ups.max())
+        self.w_peak = float(self.ws[int(np.argmax(self.ups))])
         if gaps or (self.certified and level >= self.level):
             return
         self.intervals, self.level, self.certified = intervals, level, True
         self.margin_lower = 1.0 / level
-        self.top = float(self.ups.max())
-        self.w_peak = float(self.ws[int(np.argmax(self.ups))])
         self.message.append(f"{pushed} bounds above the level of a {100 * gap:g} % bracket "
                             f"solved further ({iters}x the iterations)")
 
