@@ -124,10 +124,11 @@ def lower_curve(ms: np.ndarray, st: Structure, *, scalings: list | None = None,
     replaced: list[list[tuple]] = [[] for _ in range(nw)]
 
     def consider(k: int, p_phys: np.ndarray, how: str, shrink: bool = False,
-                 trip=None) -> bool:
+                 trip=None) -> bool | None:
+        """Try a start at ``k``: True if better there, False if not better, None if none."""
         got = _refine(ms[k] / scale[k], par, p_phys * scale[k], shrink, trip)
         if got is None:
-            return False
+            return None
         nrm, p, trip = got
         nrm /= scale[k]
         if best[k] is None or nrm < best[k][0] * (1 - 1e-9):
@@ -144,15 +145,22 @@ def lower_curve(ms: np.ndarray, st: Structure, *, scalings: list | None = None,
         """
         for order, step in ((range(1, nw), -1), (range(nw - 2, -1, -1), 1)):
             live = set(range(nw)) if fresh is None else set(fresh)
-            last = None  # the nearest point behind with a solution: chains cross failures
+            # the point a chain continues from: the neighbour, or across the points where
+            # no solution was found, the nearest one behind (a chain ends where its
+            # solution is not better than the point's own)
+            last = None
             for k in order:
                 src = k + step
                 if best[src] is not None and src in live:
                     last = src
                 if last is None:
                     continue
-                if consider(k, best[last][1], "continuation", k in shrink_at, best[last][3]):
+                got = consider(k, best[last][1], "continuation", k in shrink_at,
+                               best[last][3])
+                if got:
                     live.add(k)
+                elif got is False:
+                    last = None
 
     seeds = {int(k): np.asarray(v, dtype=float) for k, v in (seeds or {}).items()}
     for k, dv in seeds.items():
@@ -192,20 +200,23 @@ def lower_curve(ms: np.ndarray, st: Structure, *, scalings: list | None = None,
 
 def _verified(m: np.ndarray, par: _Param, scale: float, best: tuple | None,
               replaced: list[tuple]) -> LowerResult:
-    """Return the smallest candidate that passes the final check, polished first.
+    """Return the smallest candidate that passes the final check, polished if needed.
 
-    The sweeps accept a Gauss-Newton solution at ``|lambda - 1| <= 1e-8``; a few strict
-    steps bring it to round-off before ``sigma_min(I - M Delta)`` is tested. A candidate
-    that still fails gives way to the one it had replaced (a verified bound beats none).
+    The sweeps accept a Gauss-Newton solution at ``|lambda - 1| <= 1e-8``; one that fails
+    ``sigma_min(I - M Delta)`` at round-off gets a few strict steps and is tested again.
+    A candidate that still fails gives way to the one it had replaced (a verified bound
+    beats none).
     """
     if best is None:
         return LowerResult(0.0, None, np.inf, "none verified")
     for nrm, p, how, trip in sorted([best, *replaced], key=lambda c: c[0]):
-        cands = [p]
-        out = make_singular(m / scale, par, p * scale, maxit=6, trip0=trip)
-        if out is not None and np.all(np.isfinite(out[0])):
-            cands.insert(0, out[0] / scale)
-        for q in cands:
+        for polish in (False, True):
+            q = p
+            if polish:
+                out = make_singular(m / scale, par, p * scale, maxit=6, trip0=trip)
+                if out is None or not np.all(np.isfinite(out[0])):
+                    continue
+                q = out[0] / scale
             d = par.delta(q)
             res = residual(m, d)
             nq = par.norm(q)
