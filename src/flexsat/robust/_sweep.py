@@ -82,7 +82,7 @@ def lower_curve(ms: np.ndarray, st: Structure, *, scalings: list | None = None,
     singularising by Gauss-Newton; (2) the local shrinking at the ``max_shrink`` most
     promising points (the seeds and the largest ``weight * lower`` local maxima; every
     point when ``max_shrink >= nw``); (3) continuation sweeps from the improved points,
-    each chain followed while it improves the next point.
+    each chain carried over the points it does not improve.
 
     Parameters
     ----------
@@ -146,8 +146,9 @@ def lower_curve(ms: np.ndarray, st: Structure, *, scalings: list | None = None,
         for order, step in ((range(1, nw), -1), (range(nw - 2, -1, -1), 1)):
             live = set(range(nw)) if fresh is None else set(fresh)
             # the point a chain continues from: the neighbour, or across the points where
-            # no solution was found, the nearest one behind (a chain ends where its
-            # solution is not better than the point's own)
+            # it found no better solution, the nearest one behind (ending the chains there
+            # left lower bounds below the carried ones at 86 of 194 points of the demo's
+            # challenging loop)
             last = None
             for k in order:
                 src = k + step
@@ -159,8 +160,6 @@ def lower_curve(ms: np.ndarray, st: Structure, *, scalings: list | None = None,
                                best[last][3])
                 if got:
                     live.add(k)
-                elif got is False:
-                    last = None
 
     seeds = {int(k): np.asarray(v, dtype=float) for k, v in (seeds or {}).items()}
     for k, dv in seeds.items():
@@ -193,7 +192,7 @@ def lower_curve(ms: np.ndarray, st: Structure, *, scalings: list | None = None,
     for k in sorted(chosen):
         if best[k] is not None and consider(k, best[k][1], best[k][2], True, best[k][3]):
             improved.add(k)
-    # phase 3: spread the shrunk perturbations while they improve the neighbours
+    # phase 3: spread the shrunk perturbations over the grid (kept where they improve)
     sweeps(set(), improved | set(seeds))
     return [_verified(ms[k], par, scale[k], best[k], replaced[k]) for k in range(nw)]
 
