@@ -124,11 +124,10 @@ def lower_curve(ms: np.ndarray, st: Structure, *, scalings: list | None = None,
     replaced: list[list[tuple]] = [[] for _ in range(nw)]
 
     def consider(k: int, p_phys: np.ndarray, how: str, shrink: bool = False,
-                 trip=None) -> bool | None:
-        """Try a start at ``k``: True if better there, False if not better, None if none."""
+                 trip=None) -> bool:
         got = _refine(ms[k] / scale[k], par, p_phys * scale[k], shrink, trip)
         if got is None:
-            return None
+            return False
         nrm, p, trip = got
         nrm /= scale[k]
         if best[k] is None or nrm < best[k][0] * (1 - 1e-9):
@@ -141,7 +140,8 @@ def lower_curve(ms: np.ndarray, st: Structure, *, scalings: list | None = None,
     def sweeps(shrink_at: set[int], fresh: set[int] | None = None) -> None:
         """Continue the solutions to the neighbours, forward then backward.
 
-        With ``fresh``, only the chains from those points, while they improve.
+        With ``fresh``, only the chains from those points (each carried over the points
+        it does not improve).
         """
         for order, step in ((range(1, nw), -1), (range(nw - 2, -1, -1), 1)):
             live = set(range(nw)) if fresh is None else set(fresh)
@@ -156,9 +156,7 @@ def lower_curve(ms: np.ndarray, st: Structure, *, scalings: list | None = None,
                     last = src
                 if last is None:
                     continue
-                got = consider(k, best[last][1], "continuation", k in shrink_at,
-                               best[last][3])
-                if got:
+                if consider(k, best[last][1], "continuation", k in shrink_at, best[last][3]):
                     live.add(k)
 
     seeds = {int(k): np.asarray(v, dtype=float) for k, v in (seeds or {}).items()}

@@ -58,7 +58,7 @@ from ._loop import _Loop
 from ._rank import reduce_repeated
 from ._skew import _beta_of, _scaled
 from .robstab import _unpack
-from .ssv import mussv
+from .ssv import MussvResult, mussv
 
 __all__ = ["GainCurve", "WcgainResult", "wcgain"]
 
@@ -574,18 +574,17 @@ def _wcgain(perf: _Perf, names, source, omega, tol, gap, seed, restarts, npts, m
         for w, mw in zip(ws, ms, strict=True):
             evaluate_point(w, mw)
 
-    def nearest(w: float, key: str):
-        """Return the result ``key`` stored at the evaluated frequency nearest ``w`` (log)."""
-        have = [w2 for w2, st in store.items() if st.get(key) is not None]
-        if not have:
-            return None, None
-        near = min(have, key=lambda w2: abs(np.log(max(w2, 1e-300) / max(w, 1e-300))))
-        return store[near][key], store[near]
+    def nearest_split(w: float):
+        """Return the split-structure solve at the evaluated frequency nearest ``w`` (log)."""
+        if not splits:
+            return None
+        near = min(splits, key=lambda w2: abs(np.log(max(w2, 1e-300) / max(w, 1e-300))))
+        return splits[near]
 
     def split_solve(w: float, mw: np.ndarray, b: float):
         """Split-structure scalings proving ``b`` at ``w``: ``(result, b(w) or None)``."""
         if _NEIGHBOUR_WARM:
-            warm, _ = nearest(w, "split")
+            warm = nearest_split(w)
             plan = (((_ROUGH_ITERS, None), (maxiter, "rough")) if warm is None
                     else ((maxiter, warm),))
         else:  # a rough cold solve, then the full one from the previous full solve
@@ -607,7 +606,7 @@ def _wcgain(perf: _Perf, names, source, omega, tol, gap, seed, restarts, npts, m
         cands = []
         if split_blocks is not None:
             r, bw = split_solve(w, mw, b)
-            store[w] = {"split": r}
+            splits[w] = r
             if bw is not None:
                 cands.append((r, bw))
         if not cands or cands[0][1] > b:
@@ -671,7 +670,7 @@ def _wcgain(perf: _Perf, names, source, omega, tol, gap, seed, restarts, npts, m
     split_blocks = (None if np.all(perf.sizes == 1) else
                     [[-1, 0]] * nd + [[perf.p, perf.p]])
     prev: dict = {"split": None, "full": None, "boxes": None, "history": {}}
-    store: dict[float, dict] = {}  # w -> its split and full results (warm starts)
+    splits: dict[float, MussvResult] = {}  # w -> its split-structure solve (warm starts)
     def dc_point():
         """``b(0)`` on the exactly rank-reduced real problem (``robust._rank``).
 
