@@ -176,6 +176,28 @@ def test_robustness_loop_bound_is_valid():
         assert np.linalg.eigvals(cl.A).real.max() < 0
 
 
+def perturbed_model(sc, values: dict):
+    """Angular model of ``sc`` rebuilt with the physical parameter ``values`` (no LFR)."""
+    from flexsat.spacecraft.uncertainty import perturbed_spacecraft
+
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", UserWarning)
+        return flexsat.angular_model(perturbed_spacecraft(sc, values, validate=False))
+
+
+def assert_redesign_stabilises(result, values: dict, specs, design: str, redesign: str):
+    """The worst-case spacecraft ``values`` puts a pole of ``design``'s loop on the axis,
+    and ``redesign`` stabilises it (eigenvalues of the rebuilt loop)."""
+    from flexsat.aocs.analysis import closed_loop
+
+    prob = disturbance_rejection_problem(perturbed_model(result.spacecraft, values), specs,
+                                         Avionics())
+    a0 = closed_loop(prob, result.designs[design].controller).A
+    a1 = closed_loop(prob, result.designs[redesign].controller).A
+    assert abs(np.linalg.eigvals(a0).real.max()) < 1e-5
+    assert np.linalg.eigvals(a1).real.max() < 0
+
+
 def wide_box_study(tmp_path, widen):
     """Reduced study (2 modes per appendage) on spacecraft A with a widened box."""
     sc = json.loads((Path(__file__).parents[1] / "src/flexsat/data/spacecraft_a.json")
@@ -227,8 +249,6 @@ def test_low_order_design_fails_the_rolloff_templates(study):
 def test_worst_case_redesign_improves_the_margin(tmp_path):
     """Fig. 10 of the paper: a box with +-85 % on the main-body inertia destabilises the
     challenging design inside the box; the worst case joins the design models."""
-    from flexsat.aocs.analysis import closed_loop
-    from flexsat.spacecraft.uncertainty import perturbed_spacecraft
 
     result = wide_box_study(tmp_path, lambda unc: unc["main_body"].update(
         inertia_percent=85.0))
@@ -240,16 +260,8 @@ def test_worst_case_redesign_improves_the_margin(tmp_path):
     assert second.margin_lower > first.margin_lower
     # independent: the worst-case spacecraft puts a pole on the axis with the original
     # controller, and the redesigned controller stabilises it
-    with warnings.catch_warnings():
-        warnings.simplefilter("ignore", UserWarning)
-        g = flexsat.angular_model(perturbed_spacecraft(result.spacecraft,
-                                                       first.worst_case.values(),
-                                                       validate=False))
-    prob = disturbance_rejection_problem(g, result.specs["challenging"], Avionics())
-    a0 = closed_loop(prob, result.designs["challenging"].controller).A
-    a1 = closed_loop(prob, result.designs["challenging worst case"].controller).A
-    assert abs(np.linalg.eigvals(a0).real.max()) < 1e-5
-    assert np.linalg.eigvals(a1).real.max() < 0
+    assert_redesign_stabilises(result, first.worst_case.values(), result.specs["challenging"],
+                               "challenging", "challenging worst case")
 
 
 # --- the report draws what the study computed (issue 12) -------------------------------
@@ -525,7 +537,6 @@ def test_failed_redesign_stops_the_loop_with_its_reason(study, monkeypatch):
 def test_worst_case_gains_of_the_final_design(tmp_path):
     # robustness.worst_case_gains: the wcgain lower bound is reached by the reported
     # physical parameters (the rebuilt spacecraft's closed loop, norm by SLICOT AB13DD)
-    from flexsat.spacecraft.uncertainty import perturbed_spacecraft
 
     data = json.loads(json.dumps(REDUCED))
     data.update(model={"modes": {"antenna": 2, "solar_array": 2}}, challenging=None,
@@ -538,10 +549,7 @@ def test_worst_case_gains_of_the_final_design(tmp_path):
     e = d.worst_case_gains["performance"]
     assert e["nominal"] == pytest.approx(d.channel_norms["performance"], rel=1e-6)
     assert e["nominal"] <= e["lower"] <= e["upper"] and e["certified"]
-    with warnings.catch_warnings():
-        warnings.simplefilter("ignore", UserWarning)
-        g = flexsat.angular_model(perturbed_spacecraft(result.spacecraft,
-                                                       e["worst_case_values"], validate=False))
+    g = perturbed_model(result.spacecraft, e["worst_case_values"])
     cl = disturbance_rejection_problem(g, d.specs, Avionics()).plant.lft(d.controller, 3, 6)
     assert control.linfnorm(cl)[0] == pytest.approx(e["lower"], rel=1e-4)
     out = write_report(result, tmp_path / "rep")
@@ -561,7 +569,6 @@ def test_widened_box_is_derived_exactly_and_its_worst_case_is_verified():
     from flexsat.aocs.analysis import closed_loop
     from flexsat.aocs.design import initial_controller
     from flexsat.aocs.worst_case import analyse, uncertain_closed_loop, widened_analysis
-    from flexsat.spacecraft.uncertainty import perturbed_spacecraft
 
     sc = truncate_modes(benchmark_spacecraft(), {"antenna": 2, "solar_array": 2})
     model = flexsat.angular_model(sc)
@@ -583,9 +590,7 @@ def test_widened_box_is_derived_exactly_and_its_worst_case_is_verified():
     assert wc.inside_box and wc.scale == pytest.approx(1 / 1.05)
     assert max(abs(p.delta) for p in wc.parameters) == pytest.approx(wc.scale)
     assert max(abs(p.delta) for p in wc.edge) == pytest.approx(1.0)
-    with warnings.catch_warnings():
-        warnings.simplefilter("ignore", UserWarning)
-        g = flexsat.angular_model(perturbed_spacecraft(sc, wc.values(), validate=False))
+    g = perturbed_model(sc, wc.values())
     poles = np.linalg.eigvals(closed_loop(disturbance_rejection_problem(g, specs, Avionics()),
                                           k).A)
     assert abs(poles.real.max()) < 1e-5
@@ -660,8 +665,6 @@ def test_widened_box_runs_the_worst_case_loop_end_to_end():
     design proven robustly stable on the box fails on the widened one, its worst case
     joins the design models and the redesign stabilises that worst-case spacecraft
     (eigenvalues of the rebuilt loop, independent of the LFR)."""
-    from flexsat.aocs.analysis import closed_loop
-    from flexsat.spacecraft.uncertainty import perturbed_spacecraft
 
     data = json.loads(json.dumps(REDUCED))
     data.update(model={"modes": {"antenna": 2, "solar_array": 2}}, challenging=None,
@@ -677,16 +680,8 @@ def test_widened_box_runs_the_worst_case_loop_end_to_end():
     assert wide.margin_upper < 1.0 and steps[1].redesign == "nominal worst case"
     assert len(steps) == 3 and steps[2].analysis.box_scale == pytest.approx(wide.box_scale)
     assert "widened" in result.conclusion
-    with warnings.catch_warnings():
-        warnings.simplefilter("ignore", UserWarning)
-        g = flexsat.angular_model(perturbed_spacecraft(result.spacecraft,
-                                                       wide.worst_case.values(),
-                                                       validate=False))
-    prob = disturbance_rejection_problem(g, result.specs["nominal"], Avionics())
-    a0 = closed_loop(prob, result.designs["nominal"].controller).A
-    a1 = closed_loop(prob, result.designs["nominal worst case"].controller).A
-    assert abs(np.linalg.eigvals(a0).real.max()) < 1e-5
-    assert np.linalg.eigvals(a1).real.max() < 0
+    assert_redesign_stabilises(result, wide.worst_case.values(), result.specs["nominal"],
+                               "nominal", "nominal worst case")
 
 
 def test_fig10_example_study_loads_with_the_widening_step():

@@ -68,24 +68,29 @@ def test_decorator_and_restore_after_exception(two_threads, monkeypatch):
     assert max(blas_counts()) == 2
 
 
-def test_hinfnorm_runs_with_one_thread(two_threads, monkeypatch):
-    # the dense kernel sets the count itself, whatever the session's setting
-    monkeypatch.delenv("FLEXSAT_BLAS_THREADS", raising=False)
-    from flexsat.lti import norms
-
+def spy_blas_counts(monkeypatch, module, name: str) -> list:
+    """Replace ``module.name`` by a wrapper recording the BLAS counts at each call."""
     seen = []
-    original = norms.hamiltonian_eigvals
+    original = getattr(module, name)
 
     def spy(*args, **kw):
         seen.append(blas_counts())
         return original(*args, **kw)
 
-    monkeypatch.setattr(norms, "hamiltonian_eigvals", spy)
+    monkeypatch.setattr(module, name, spy)
+    return seen
+
+
+def test_hinfnorm_runs_with_one_thread(two_threads, monkeypatch):
+    # the dense kernel sets the count itself, whatever the session's setting
+    monkeypatch.delenv("FLEXSAT_BLAS_THREADS", raising=False)
+    from flexsat.lti import norms
+
+    seen = spy_blas_counts(monkeypatch, norms, "hamiltonian_eigvals")
     sys = flexsat.examples.flexible_system(20, 2, 2, np.random.default_rng(0))
     flexsat.hinfnorm(sys)
     assert seen and all(set(c) == {1} for c in seen)
     assert max(blas_counts()) == 2
-
 
 
 def test_full_order_design_runs_its_checks_with_one_thread(two_threads, monkeypatch):
@@ -100,14 +105,7 @@ def test_full_order_design_runs_its_checks_with_one_thread(two_threads, monkeypa
     model = flexsat.angular_model(flexsat.examples.benchmark_spacecraft())
     specs = [AxisSpec(2 * np.pi * 0.1, 0.7, j) for j in axis_inertias(model)]
     prob = disturbance_rejection_problem(model, specs)
-    seen = []
-    original = design.loop_margins
-
-    def spy(*args, **kw):
-        seen.append(blas_counts())
-        return original(*args, **kw)
-
-    monkeypatch.setattr(design, "loop_margins", spy)
+    seen = spy_blas_counts(monkeypatch, design, "loop_margins")
     res = design.full_order_design(prob, specs)
     assert res.gamma > 0
     assert seen and all(set(c) == {1} for c in seen)

@@ -57,14 +57,19 @@ def test_uncertain_feedback_gain_closed_form():
     assert res.critical_frequency == pytest.approx(0.0, abs=1e-6)
 
 
-def test_no_sample_above_upper_bound():
+def two_mode_system():
+    """Two uncertain modes sharing a damping parameter (``c`` repeated), with a lag."""
     s = control.tf("s")
     k1 = ureal("k1", 1.0, percent=20)
     k2 = ureal("k2", 4.0, percent=30)
     c = ureal("c", 0.2, percent=40)
     g1 = 1 / (s ** 2 + c * s + k1)
     g2 = 0.5 / (s ** 2 + 0.1 * c * s + k2)
-    g = flexsat.series(g1 + g2, 1 / (0.05 * s + 1))
+    return flexsat.series(g1 + g2, 1 / (0.05 * s + 1))
+
+
+def test_no_sample_above_upper_bound():
+    g = two_mode_system()
     res = flexsat.wcgain(g, seed=3)
     assert res.certified and np.isfinite(res.upper)
     assert res.upper <= 1.05 * res.lower

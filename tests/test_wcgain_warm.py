@@ -10,25 +10,18 @@ from __future__ import annotations
 
 import itertools
 
-import control
 import numpy as np
 import pytest
 
 import flexsat
 import flexsat.robust.wcgain as wg
-from flexsat.uncertain import ureal
+from test_wcgain import two_mode_system
 
 
 @pytest.fixture(scope="module")
 def system():
     # repeated real parameters (c enters both modes): the split structure is used
-    s = control.tf("s")
-    k1 = ureal("k1", 1.0, percent=20)
-    k2 = ureal("k2", 4.0, percent=30)
-    c = ureal("c", 0.2, percent=40)
-    g1 = 1 / (s ** 2 + c * s + k1)
-    g2 = 0.5 / (s ** 2 + 0.1 * c * s + k2)
-    return flexsat.series(g1 + g2, 1 / (0.05 * s + 1))
+    return two_mode_system()
 
 
 def test_neighbour_warm_start_same_decision_and_sampling(system, monkeypatch):
