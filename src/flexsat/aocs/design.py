@@ -308,7 +308,6 @@ def axis_controllers(controller: control.StateSpace, order_per_axis: int | None
     return out
 
 
-@blas_threads()
 def check_design(name: str, role: str, method: str, order: int | None,
                  specs: list[AxisSpec], problems: list[StandardProblem],
                  templates: list[RolloffTemplate] | None, gamma: float, time_s: float,
