@@ -126,3 +126,21 @@ def test_montecarlo_command_bad_input(tmp_path):
                                          'spacecraft = "bare.json"'))
     res = runner.invoke(app, ["montecarlo", str(study), "--samples", "3"])
     assert res.exit_code == 2 and "no uncertainty set" in res.output
+
+
+def test_every_command_help_is_clean():
+    # typer >= 0.20 raises its own Exit (not click's) for --help: it must pass through
+    # the clean-error wrapper, not be printed as "error: Exit: 0"
+    for command in ([], *([c] for c in ("model", "study", "demo", "appendage",
+                                         "montecarlo"))):
+        res = runner.invoke(app, [*command, "--help"])
+        assert res.exit_code == 0, (command, res.output)
+        assert "error:" not in res.output and "Exit" not in res.output, command
+
+
+def test_a_refused_option_prints_one_error(tmp_path):
+    study = tmp_path / "small.toml"
+    study.write_text(SMALL_STUDY)
+    res = runner.invoke(app, ["montecarlo", str(study), "--samples", "0"])
+    assert res.exit_code == 2
+    assert res.output.count("error:") == 1 and "Exit" not in res.output, res.output

@@ -58,8 +58,8 @@ class _CleanErrors(TyperGroup):
                 warnings.showwarning = show
                 return super().invoke(ctx)
         except (click.exceptions.ClickException, click.exceptions.Exit,
-                click.exceptions.Abort):
-            raise
+                click.exceptions.Abort, typer.Exit):
+            raise  # typer >= 0.20 has its own Exit (not click's): a help or exit code
         except Exception as exc:
             if ctx.params.get("debug"):
                 raise
