@@ -36,23 +36,16 @@ def _load_mb03xd():
     except (ImportError, OSError, AttributeError):
         return None
     fun.restype = None
+    # declared once, so that a call passes plain bytes and addresses (ints): building a
+    # ctypes object per argument cost ~60 microseconds a call on 30-state systems
+    ptr, char, length = ctypes.c_void_p, ctypes.c_char_p, ctypes.c_size_t
+    fun.argtypes = [char] * 4 + [ptr] * 22 + [length] * 4
     return fun
 
 
 _MB03XD = _load_mb03xd()
 #: ``"slicot-mb03xd"`` when the structured solver is available, else ``"numpy-eigvals"``.
 BACKEND = "slicot-mb03xd" if _MB03XD is not None else "numpy-eigvals"
-
-_CHAR = ctypes.c_char_p
-_LEN1 = ctypes.c_size_t(1)
-
-
-def _int(v: int):
-    return ctypes.byref(ctypes.c_int(v))
-
-
-def _ptr(x: np.ndarray):
-    return x.ctypes.data_as(ctypes.c_void_p)
 
 
 def hamiltonian_eigvals(F: np.ndarray, G: np.ndarray, Q: np.ndarray,
@@ -102,28 +95,25 @@ def hamiltonian_eigvals(F: np.ndarray, G: np.ndarray, Q: np.ndarray,
     qg = np.zeros((n, n + 1), order="F")
     qg[:, :n] = np.tril(Q)
     qg[:, 1:] += np.triu(G)
-    t = np.empty((n, n), order="F")
-    dummy = np.empty(1)
-    wr = np.empty(n)
-    wi = np.empty(n)
-    scale = np.empty(n)
     ldwork = max(8 * n, 7 * n + n * n) + 64 * n
-    dwork = np.empty(ldwork)
-    ilo = ctypes.c_int(0)
-    info = ctypes.c_int(0)
-    _MB03XD(_CHAR(b"B"), _CHAR(b"E"), _CHAR(b"N"), _CHAR(b"N"), _int(n),
-            _ptr(a), _int(n), _ptr(qg), _int(n), _ptr(t), _int(n),
-            _ptr(dummy), _int(1), _ptr(dummy), _int(1),
-            _ptr(dummy), _int(1), _ptr(dummy), _int(1),
-            _ptr(wr), _ptr(wi), ctypes.byref(ilo), _ptr(scale),
-            _ptr(dwork), _int(ldwork), ctypes.byref(info),
-            _LEN1, _LEN1, _LEN1, _LEN1)
-    if info.value < 0:  # pragma: no cover - argument error would be a bug here
-        raise RuntimeError(f"MB03XD rejected argument {-info.value}")
-    if info.value > 0:
+    # one buffer for T, WR, WI, SCALE, DWORK and a dummy (not referenced: JOB = 'E'),
+    # one for the integers N, 1, LDWORK, ILO, INFO (Fortran INTEGER, by address)
+    work = np.empty(n * n + 3 * n + ldwork + 1)
+    t, wr, wi, scale, dwork = (work.ctypes.data + 8 * k
+                               for k in (0, n * n, n * n + n, n * n + 2 * n, n * n + 3 * n))
+    dummy = dwork + 8 * ldwork
+    ints = np.array([n, 1, ldwork, 0, 0], dtype=np.intc)
+    pn, p1, pld, pilo, pinfo = (ints.ctypes.data + ints.itemsize * k for k in range(5))
+    _MB03XD(b"B", b"E", b"N", b"N", pn, a.ctypes.data, pn, qg.ctypes.data, pn, t, pn,
+            dummy, p1, dummy, p1, dummy, p1, dummy, p1,
+            wr, wi, pilo, scale, dwork, pld, pinfo, 1, 1, 1, 1)
+    info = int(ints[4])
+    if info < 0:  # pragma: no cover - argument error would be a bug here
+        raise RuntimeError(f"MB03XD rejected argument {-info}")
+    if info > 0:
         # the periodic QR algorithm did not converge: the general solver answers instead
         return hamiltonian_eigvals(F, G, Q, structured=False)
-    ev = wr + 1j * wi
+    ev = work[n * n:n * n + n] + 1j * work[n * n + n:n * n + 2 * n]
     # one member of each pair (lambda, -lambda) is returned; which one differs between
     # SLICOT releases (slycot 0.7's build mixes signs), so map them all to Re <= 0
     return np.where(ev.real > 0, -ev, ev)

@@ -170,6 +170,11 @@ class FrequencyEvaluator:
             if not isinstance(sys, control.StateSpace) or not sys.isctime():
                 raise TypeError("sys must be a continuous-time control.StateSpace")
             abcd = (sys.A, sys.B, sys.C, sys.D)
+        self._setup(abcd, modal, balance, method)
+
+    def _setup(self, abcd: tuple, modal: ModalForm | None, balance: bool,
+               method: str = "auto") -> None:
+        """Make the decomposition of ``__init__`` (no thread context: the caller's)."""
         a, b, c, d = (np.asarray(m, dtype=float) for m in abcd)
         self.d = self.D = d
         self.p, self.m = d.shape
@@ -216,7 +221,10 @@ class FrequencyEvaluator:
         ndarray, complex
             ``inf`` entries where ``j omega`` is a pole.
         """
-        w = np.atleast_1d(np.asarray(omega, dtype=float)).ravel()
+        return self._response(np.atleast_1d(np.asarray(omega, dtype=float)).ravel())
+
+    def _response(self, w: np.ndarray) -> NDArray[np.complex128]:
+        """`response` on a flat float array (no thread context: the caller's)."""
         s = 1j * w
         if self.route == "static":
             return np.broadcast_to(self.d.astype(complex), (w.size, *self.d.shape)).copy()

@@ -37,7 +37,55 @@ from flexsat.lti.freqresp import FrequencyEvaluator, ModalForm, modal_form  # no
 __all__ = ["HinfNorm", "hinfnorm", "hinfnorm_matrices", "sigma_max", "modal_form"]
 
 _EPS = np.finfo(float).eps
-# largest n p m for which the modal response is one GEMM on the flattened products
+
+
+def _eigvalsh_gufunc():
+    """Return numpy's batched Hermitian eigenvalue kernel, without its wrapper (same results).
+
+    ``numpy.linalg.eigvalsh`` checks and converts its argument before calling this
+    kernel (LAPACK ``heevd`` per matrix), a fixed cost of a few microseconds per call on
+    the hot path of `hinfnorm_matrices`, whose Gram matrices are complex, finite and
+    Hermitian by construction. Falls back to the public function if numpy moves it.
+    """
+    try:
+        from numpy.linalg import _umath_linalg
+    except ImportError:  # pragma: no cover - another numpy layout
+        return np.linalg.eigvalsh
+    kernel = getattr(_umath_linalg, "eigvalsh_lo", None)
+    if kernel is None:  # pragma: no cover
+        return np.linalg.eigvalsh
+
+    def eigvalsh(gram: np.ndarray) -> np.ndarray:
+        return kernel(gram, signature="D->d")
+
+    return eigvalsh
+
+
+_eigvalsh = _eigvalsh_gufunc()
+
+
+def _complex_kernels():
+    """Return numpy's ``solve`` (complex, matrix right-hand side) and full ``svd`` kernels."""
+    try:
+        from numpy.linalg import _umath_linalg as um
+
+        solve, svd = um.solve, um.svd_f
+    except (ImportError, AttributeError):  # pragma: no cover - another numpy layout
+        return np.linalg.solve, np.linalg.svd
+
+    def _solve(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+        return solve(a, b, signature="DD->D")
+
+    def _svd(a: np.ndarray):
+        return svd(a, signature="D->DdD")
+
+    return _solve, _svd
+
+
+_solve, _svd = _complex_kernels()
+# 0, 1, ..., 16: the grid of one round of `_local_max` (as numpy.linspace builds it)
+_STEPS17 = np.arange(17.0)
+_STEPS17.flags.writeable = False
 
 
 class HinfNorm(tuple):
@@ -103,27 +151,77 @@ class HinfNorm(tuple):
 
 
 class _Evaluator(FrequencyEvaluator):
-    """`FrequencyEvaluator` of ``(A, B, C, D)`` with ``sigma_max`` and a count of points."""
+    """`FrequencyEvaluator` of ``(A, B, C, D)`` with ``sigma_max`` and a count of points.
+
+    Built and called inside `hinfnorm_matrices` (whose BLAS thread context is already
+    entered: no context per call here). After `hinfnorm_matrices` has checked that every
+    pole is in the open left half-plane, ``stable = True`` selects a lean modal
+    evaluation: the same arithmetic as `FrequencyEvaluator.response` (same results to the
+    bit) without its guards for a frequency on a pole, which cannot occur then.
+    """
 
     def __init__(self, A, B, C, D, modal: ModalForm):
-        super().__init__(abcd=(A, B, C, D), modal=modal, balance=False)
+        self._setup((A, B, C, D), modal, balance=False)
         self.A, self.B, self.C = A, B, C
         self.count = 0
+        self.stable = False
 
     def response(self, w: np.ndarray) -> np.ndarray:
         """``G(j w_k)`` for each ``w_k``: array of shape ``(len(w), p, m)``."""
-        self.count += np.size(w)
-        return super().response(w)
+        self.count += w.size
+        if self.stable and self.route == "modal" and self._M is not None:
+            r = 1.0 / ((1j * w)[:, None] - self.lam[None, :])
+            return (r @ self._M).reshape(w.size, self.p, self.m) + self.d
+        return self._response(np.asarray(w, dtype=float))
 
     def sigma(self, w: np.ndarray) -> np.ndarray:
-        """``sigma_max(G(j w_k))`` for each ``w_k``."""
+        """``sigma_max(G(j w_k))`` for each ``w_k`` (``w`` a float array)."""
         g = self.response(w)
         if self.p == 1 or self.m == 1:
             return np.sqrt(np.sum(g.real**2 + g.imag**2, axis=(1, 2)))
         # sigma_max^2 = lambda_max of the smaller Gram matrix (Hermitian eigensolver)
         gram = (np.conj(np.swapaxes(g, 1, 2)) @ g if self.m <= self.p
                 else g @ np.conj(np.swapaxes(g, 1, 2)))
-        return np.sqrt(np.maximum(np.linalg.eigvalsh(gram)[:, -1], 0.0))
+        return np.sqrt(np.maximum(_eigvalsh(gram)[:, -1], 0.0))
+
+
+def _sorted_unique(x: np.ndarray) -> np.ndarray:
+    """``numpy.unique`` of a finite float array without ``-0.0`` (same result, no hashing).
+
+    numpy >= 2.3 answers ``unique`` by a hash table, then sorts; on the ~100 candidate
+    frequencies of a norm that costs more than the sort and compare done here.
+    """
+    x = np.sort(x)
+    if x.size < 2:
+        return x
+    keep = np.empty(x.size, dtype=bool)
+    keep[0] = True
+    np.not_equal(x[1:], x[:-1], out=keep[1:])
+    return x[keep]
+
+
+_STEPS40 = np.arange(40.0)
+_STEPS40.flags.writeable = False
+
+
+def _geomspace40(start: float, stop: float) -> np.ndarray:
+    """``numpy.geomspace(start, stop, 40)`` for ``0 < start``, ``0 < stop``: same values.
+
+    The operations of numpy's ``geomspace`` and ``linspace`` (log10 of the ends, an
+    equally spaced exponent grid, powers of 10, exact end points) without their
+    argument handling, a fixed cost on small systems.
+    """
+    lo, hi = np.log10(np.float64(start)), np.log10(np.float64(stop))
+    step = (hi - lo) / 39
+    if step == 0.0 or not np.isfinite(step):
+        return np.geomspace(start, stop, 40)
+    y = _STEPS40 * step
+    y += lo
+    y[-1] = hi
+    out = np.power(10.0, y)
+    out[0] = start
+    out[-1] = stop
+    return out
 
 
 def _local_max(ev: _Evaluator, lo: float, hi: float, npts: int = 17,
@@ -135,18 +233,28 @@ def _local_max(ev: _Evaluator, lo: float, hi: float, npts: int = 17,
     shrinks it to the two grid cells around the best point (a factor ``(npts-1)/2`` per
     round). It stops when the bracket is below ``wtol`` times the initial one (at a
     smooth maximum the value is then within ``~wtol^2`` relative) or below ``rtol``
-    relative to the frequency.
+    relative to the frequency. (The grid is ``numpy.linspace(lo, hi, npts)``, built
+    here by the same operations without its argument handling.)
     """
     best_w, best_s = lo, -1.0
     floor = wtol * (hi - lo) / max(rtol, 1e-300) + 1e-300
+    steps = _STEPS17 if npts == 17 else np.arange(float(npts))
+    div = npts - 1
+    lo, hi = float(lo), float(hi)
     for _ in range(rounds):
-        grid = np.linspace(lo, hi, npts)
+        step = (hi - lo) / div
+        if step == 0.0 or not np.isfinite(step):  # as linspace: denormal or empty bracket
+            grid = np.linspace(lo, hi, npts)
+        else:
+            grid = steps * step
+            grid += lo
+            grid[-1] = hi
         s = ev.sigma(grid)
-        k = int(np.argmax(s))
+        k = int(s.argmax())
+        gk = float(grid[k])
         if s[k] > best_s:
-            best_s, best_w = float(s[k]), float(grid[k])
-        step = (hi - lo) / (npts - 1)
-        lo, hi = max(grid[k] - step, 0.0), grid[k] + step
+            best_s, best_w = float(s[k]), gk
+        lo, hi = max(gk - step, 0.0), gk + step
         if hi - lo <= rtol * max(abs(best_w), floor):
             break
     return best_w, best_s
@@ -211,7 +319,9 @@ def _peak_data(ev: _Evaluator, peaks: np.ndarray):
 
     ``G(j w)`` is formed here by an LU solve of ``(j w I - A) X = B`` rather than from
     the modal form, so that the returned values do not carry the conditioning of the
-    eigenvectors of ``A``.
+    eigenvectors of ``A``. (numpy's ``solve`` and ``svd`` kernels are called without
+    their wrappers, same results; a failure, which the wrappers would raise, shows as
+    non-finite values and goes to the wrappers.)
     """
     us, vs, mult, vals = [], [], [], []
     n = ev.A.shape[0]
@@ -220,8 +330,15 @@ def _peak_data(ev: _Evaluator, peaks: np.ndarray):
         if not np.isfinite(w) or n == 0:
             gk = ev.D.astype(complex)
         else:
-            gk = ev.C @ np.linalg.solve(1j * w * eye - ev.A, ev.B) + ev.D
-        U, s, Vh = np.linalg.svd(gk)
+            with np.errstate(invalid="ignore", divide="ignore", over="ignore"):
+                gk = _solve(1j * w * eye - ev.A, ev.B)
+            if not np.all(np.isfinite(gk)):
+                gk = np.linalg.solve(1j * w * eye - ev.A, ev.B)
+            gk = ev.C @ gk + ev.D
+        with np.errstate(invalid="ignore", divide="ignore", over="ignore"):
+            U, s, Vh = _svd(gk)
+        if not np.all(np.isfinite(s)):
+            U, s, Vh = np.linalg.svd(gk)
         us.append(U[:, 0])
         vs.append(Vh[0].conj())
         vals.append(float(s[0]))
@@ -279,6 +396,7 @@ def hinfnorm_matrices(A: np.ndarray, B: np.ndarray, C: np.ndarray, D: np.ndarray
         if np.max(lam.real) >= -10 * n * _EPS * scale:
             k = int(np.argmax(lam.real))
             return HinfNorm(np.inf, abs(lam[k].imag))
+        ev.stable = True  # no frequency can be a pole: the lean evaluation
     sig_inf = float(np.linalg.norm(D, 2)) if D.any() else 0.0
     if n == 0:
         us, vs, mult, _ = _peak_data(ev, np.array([0.0]))
@@ -295,11 +413,11 @@ def hinfnorm_matrices(A: np.ndarray, B: np.ndarray, C: np.ndarray, D: np.ndarray
     mods = np.abs(lam)
     mods = mods[mods > 0]
     if mods.size:
-        cand.append(np.geomspace(0.1 * mods.min(), 10.0 * mods.max(), 40))
+        cand.append(_geomspace40(0.1 * mods.min(), 10.0 * mods.max()))
     if omega_hint is not None:
         h = np.asarray(omega_hint, dtype=float).ravel()
         cand.append(np.abs(h[np.isfinite(h)]))
-    cand = np.unique(np.concatenate(cand))
+    cand = _sorted_unique(np.concatenate(cand))
     s_cand = ev.sigma(cand)
     maxima: dict[float, float] = {}
     # only the candidates that are local maxima of the sampled sigma_max (over the sorted
@@ -351,7 +469,7 @@ def hinfnorm_matrices(A: np.ndarray, B: np.ndarray, C: np.ndarray, D: np.ndarray
         wk = np.abs(ev_h[np.abs(ev_h.real) <= thr].imag)
         if wk.size == 0:
             break
-        pts = np.unique(np.concatenate([[0.0], wk]))
+        pts = _sorted_unique(np.concatenate([[0.0], wk]))
         if pts.size < 2:
             break
         mids = 0.5 * (pts[:-1] + pts[1:])
