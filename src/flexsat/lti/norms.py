@@ -65,24 +65,36 @@ _eigvalsh = _eigvalsh_gufunc()
 
 
 def _complex_kernels():
-    """Return numpy's ``solve`` (complex, matrix right-hand side) and full ``svd`` kernels."""
+    """Return numpy's ``solve`` (complex and real) and ``svd`` kernels, without wrappers.
+
+    Same results as ``numpy.linalg.solve``, ``numpy.linalg.svd`` (full) and the singular
+    values of ``numpy.linalg.norm(x, 2)``; the callers check the outputs are finite (a
+    failure the wrappers would raise) where a failure is possible.
+    """
     try:
         from numpy.linalg import _umath_linalg as um
 
-        solve, svd = um.solve, um.svd_f
+        solve, svd_f, svd_n = um.solve, um.svd_f, um.svd
     except (ImportError, AttributeError):  # pragma: no cover - another numpy layout
-        return np.linalg.solve, np.linalg.svd
+        return (np.linalg.solve, np.linalg.solve, np.linalg.svd,
+                lambda a: np.linalg.svd(a, compute_uv=False))
 
     def _solve(a: np.ndarray, b: np.ndarray) -> np.ndarray:
         return solve(a, b, signature="DD->D")
 
+    def _solve_real(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+        return solve(a, b, signature="dd->d")
+
     def _svd(a: np.ndarray):
-        return svd(a, signature="D->DdD")
+        return svd_f(a, signature="D->DdD")
 
-    return _solve, _svd
+    def _svdvals_real(a: np.ndarray) -> np.ndarray:
+        return svd_n(a, signature="d->d")
+
+    return _solve, _solve_real, _svd, _svdvals_real
 
 
-_solve, _svd = _complex_kernels()
+_solve, _solve_real, _svd, _svdvals_real = _complex_kernels()
 # 0, 1, ..., 16: the grid of one round of `_local_max` (as numpy.linspace builds it)
 _STEPS17 = np.arange(17.0)
 _STEPS17.flags.writeable = False
@@ -304,8 +316,9 @@ def _hamiltonian_blocks(A, B, C, D, gamma):
         Q = C.T @ C
         return A, 0.5 * (G + G.T), -0.5 * (Q + Q.T)
     R = gamma * gamma * np.eye(m) - D.T @ D
-    Rinv_DtC = np.linalg.solve(R, D.T @ C)
-    Rinv_Bt = np.linalg.solve(R, B.T)
+    # gamma > sigma_max(D) (the callers' test levels): R is positive definite
+    Rinv_DtC = _solve_real(R, D.T @ C)
+    Rinv_Bt = _solve_real(R, B.T)
     F = A + B @ Rinv_DtC
     G = B @ Rinv_Bt
     Q = C.T @ (C + D @ Rinv_DtC) if p else np.zeros_like(A)
@@ -397,7 +410,7 @@ def hinfnorm_matrices(A: np.ndarray, B: np.ndarray, C: np.ndarray, D: np.ndarray
             k = int(np.argmax(lam.real))
             return HinfNorm(np.inf, abs(lam[k].imag))
         ev.stable = True  # no frequency can be a pole: the lean evaluation
-    sig_inf = float(np.linalg.norm(D, 2)) if D.any() else 0.0
+    sig_inf = float(np.max(_svdvals_real(D))) if D.any() else 0.0  # norm(D, 2)
     if n == 0:
         us, vs, mult, _ = _peak_data(ev, np.array([0.0]))
         return HinfNorm(sig_inf, 0.0, peaks=[0.0], peak_values=[sig_inf], u=us, v=vs,
