@@ -4,7 +4,12 @@
   damped random flexible systems (damping 0.001-0.005, modes up to 800 rad/s, 3 inputs
   and 3 outputs) at 30, 88 and 200 states, BLAS at its default thread count (a plain
   session), timed side by side in this process (best of
-  ``REPEATS``); reported as the time ratio ours / AB13DD and the max relative difference.
+  ``REPEATS``); reported as the time ratio ours / AB13DD and the max relative difference,
+  and the share of AB13DD's time that our two dense kernels alone take (the
+  eigen-decomposition of ``A`` and MB03XD per Hamiltonian, ``kernel_floor_ratio``):
+  measured 0.72-0.76 at 30 states, 0.66-0.69 at 88, 0.31-0.34 at 200 (issue 13 session
+  s24b), so at 30 states ``<= 1.0x`` leaves the ~190 sampled frequencies, the peak data
+  and Python ~0.25x of AB13DD's 0.85 ms.
 * (the COMPleib static-output-feedback sweep is ``bench_compleib.py``)
 * ``starts_88``: the study's nominal problem with 10 starts (the PD initial value and 9
   random ones): the cost of each random start relative to the given one (time and
@@ -81,10 +86,32 @@ def bench_norm(sizes=(30, 88, 200), systems=3) -> dict:
         return _bench_norm(sizes, systems)
 
 
+def _kernel_floor(sys, ours, repeats=REPEATS) -> float:
+    """Best time of the two dense kernels every certified norm here needs, in seconds.
+
+    The eigen-decomposition of ``A`` (`flexsat.lti.freqresp.ModalForm`: poles for the
+    candidate frequencies, eigenvectors for the batched responses) plus the structured
+    eigenvalue solve (SLICOT MB03XD) of each Hamiltonian formed, at the final level,
+    both with one BLAS thread as inside `flexsat.hinfnorm`: what is left of our time
+    beyond this is the frequency sampling, the peak data and Python.
+    """
+    from flexsat.lti._hamiltonian import hamiltonian_eigvals
+    from flexsat.lti._threads import blas_threads
+    from flexsat.lti.freqresp import ModalForm
+    from flexsat.lti.norms import _hamiltonian_blocks
+
+    A, B, C, D = (np.asarray(M, dtype=float) for M in (sys.A, sys.B, sys.C, sys.D))
+    blocks = _hamiltonian_blocks(A, B, C, D, ours.gamma * (1 + 2e-10))
+    with blas_threads():
+        t_modal, _, t_ham, _ = _best_pair(lambda: ModalForm(A),
+                                          lambda: hamiltonian_eigvals(*blocks), repeats)
+    return t_modal + max(ours.hamiltonians, 1) * t_ham
+
+
 def _bench_norm(sizes, systems) -> dict:
     res = {}
     for n in sizes:
-        ratios, diffs, t_ours, t_ref, nham = [], [], [], [], []
+        ratios, diffs, t_ours, t_ref, nham, floors = [], [], [], [], [], []
         for k in range(systems):
             sys = flexible_system(n, 3, 3, np.random.default_rng(1000 * n + k))
             ta, ref, tb, ours = _best_pair(lambda s=sys: control.linfnorm(s, tol=1e-10),
@@ -94,6 +121,7 @@ def _bench_norm(sizes, systems) -> dict:
             ratios.append(tb / ta)
             diffs.append((ours.gamma - float(ref[0])) / float(ref[0]))
             nham.append(ours.hamiltonians)
+            floors.append(_kernel_floor(sys, ours) / ta)
         res[f"n{n}"] = {
             "time_ratio_vs_ab13dd_median": float(np.median(ratios)),
             "time_ratio_vs_ab13dd": [round(r, 3) for r in ratios],
@@ -104,6 +132,10 @@ def _bench_norm(sizes, systems) -> dict:
             # positive value means AB13DD's peak is slightly off, not ours
             "signed_rel_diff": [float(d) for d in diffs],
             "hamiltonians": nham,
+            # (eig of A with eigenvectors + MB03XD per Hamiltonian) / AB13DD's whole time:
+            # the part of our ratio the two dense kernels alone take (30 states: ~0.6-0.8,
+            # so the frequency sampling and Python must fit in the rest for <= 1.0x)
+            "kernel_floor_ratio_vs_ab13dd": [round(f, 3) for f in floors],
         }
     return res
 
