@@ -99,11 +99,16 @@ def hamiltonian_eigvals(F: np.ndarray, G: np.ndarray, Q: np.ndarray,
     # one buffer for T, WR, WI, SCALE, DWORK and a dummy (not referenced: JOB = 'E'),
     # one for the integers N, 1, LDWORK, ILO, INFO (Fortran INTEGER, by address)
     work = np.empty(n * n + 3 * n + ldwork + 1)
-    t, wr, wi, scale, dwork = (work.ctypes.data + 8 * k
-                               for k in (0, n * n, n * n + n, n * n + 2 * n, n * n + 3 * n))
+    t = work.ctypes.data                      # addresses: 8-byte doubles
+    wr = t + 8 * n * n
+    wi = wr + 8 * n
+    scale = wi + 8 * n
+    dwork = scale + 8 * n
     dummy = dwork + 8 * ldwork
     ints = np.array([n, 1, ldwork, 0, 0], dtype=np.intc)
-    pn, p1, pld, pilo, pinfo = (ints.ctypes.data + ints.itemsize * k for k in range(5))
+    pn = ints.ctypes.data
+    size = ints.itemsize
+    p1, pld, pilo, pinfo = pn + size, pn + 2 * size, pn + 3 * size, pn + 4 * size
     _MB03XD(b"B", b"E", b"N", b"N", pn, a.ctypes.data, pn, qg.ctypes.data, pn, t, pn,
             dummy, p1, dummy, p1, dummy, p1, dummy, p1,
             wr, wi, pilo, scale, dwork, pld, pinfo, 1, 1, 1, 1)

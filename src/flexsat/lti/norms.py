@@ -418,13 +418,13 @@ def hinfnorm_matrices(A: np.ndarray, B: np.ndarray, C: np.ndarray, D: np.ndarray
 
     # Bruinsma-Steinbuch eq. (4.3): candidates 0, |Im p_i|, and |p_i| (resonance of
     # lightly damped modes), plus frequencies given by the caller (e.g. previous peaks).
-    cand = [np.zeros(1), np.abs(lam.imag), np.abs(lam)]
+    abs_im, abs_lam = np.abs(lam.imag), np.abs(lam)
+    cand = [np.zeros(1), abs_im, abs_lam]
     # plus a coarse log grid over the poles' band (cheap in the modal form): it catches
     # broad, non-resonant peaks between poles, without which the first Hamiltonian test
     # can sit at gamma ~ sigma_max(D), where R = gamma^2 I - D^T D is nearly singular and
     # no eigensolver resolves the imaginary-axis eigenvalues
-    mods = np.abs(lam)
-    mods = mods[mods > 0]
+    mods = abs_lam[abs_lam > 0]
     if mods.size:
         cand.append(_geomspace40(0.1 * mods.min(), 10.0 * mods.max()))
     if omega_hint is not None:
@@ -445,7 +445,7 @@ def hinfnorm_matrices(A: np.ndarray, B: np.ndarray, C: np.ndarray, D: np.ndarray
 
     def step(w0: float) -> float:
         # the scale of the nearest pole's resonance width
-        j = int(np.argmin(np.abs(np.abs(lam.imag) - w0) + np.abs(np.abs(lam) - w0)))
+        j = int(np.argmin(np.abs(abs_im - w0) + np.abs(abs_lam - w0)))
         return 0.25 * abs(lam[j].real) + 1e-6 * abs(w0) + 1e-12
 
     def refine(w0: float) -> tuple[float, float]:
