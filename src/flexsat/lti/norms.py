@@ -95,6 +95,42 @@ def _complex_kernels():
 
 
 _solve, _solve_real, _svd, _svdvals_real = _complex_kernels()
+
+
+def _kernels_agree() -> bool:
+    """Check numpy's private kernels once against the public functions, on small inputs.
+
+    ``numpy.linalg._umath_linalg`` is not public API: a numpy release may rename or
+    change it without notice. Any exception or difference here selects the public
+    functions for the whole session (slower, same results).
+    """
+    rng = np.random.default_rng(0)
+    a = rng.standard_normal((3, 3)) + 1j * rng.standard_normal((3, 3))
+    b = rng.standard_normal((3, 2)) + 1j * rng.standard_normal((3, 2))
+    h = a @ a.conj().T
+    ar, br = a.real.copy(), b.real.copy()
+    try:
+        with np.errstate(all="ignore"):
+            u, sv, vh = _svd(a)
+            pu, ps, pvh = np.linalg.svd(a)
+            return bool(np.array_equal(_eigvalsh(h[None])[0], np.linalg.eigvalsh(h))
+                        and np.array_equal(_solve(a, b), np.linalg.solve(a, b))
+                        and np.array_equal(_solve_real(ar, br), np.linalg.solve(ar, br))
+                        and np.array_equal(sv, ps) and np.array_equal(u, pu)
+                        and np.array_equal(vh, pvh)
+                        and np.array_equal(_svdvals_real(ar),
+                                           np.linalg.svd(ar, compute_uv=False)))
+    except Exception:  # pragma: no cover - another numpy layout
+        return False
+
+
+if not _kernels_agree():  # pragma: no cover - another numpy layout
+    _eigvalsh = np.linalg.eigvalsh
+    _solve = _solve_real = np.linalg.solve
+    _svd = np.linalg.svd
+
+    def _svdvals_real(a: np.ndarray) -> np.ndarray:
+        return np.linalg.svd(a, compute_uv=False)
 # 0, 1, ..., 16: the grid of one round of `_local_max` (as numpy.linspace builds it)
 _STEPS17 = np.arange(17.0)
 _STEPS17.flags.writeable = False
