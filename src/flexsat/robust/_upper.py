@@ -62,6 +62,7 @@ from dataclasses import dataclass
 import numpy as np
 import scipy.linalg as sla
 
+from ._qn import bfgs
 from ._structure import COMPLEX, FULL, REAL, Structure, parse_blocks
 
 # sweeps of the matrix balancing of the repeated-block D scalings after the scalar Osborne
@@ -99,6 +100,9 @@ _RETEMPER_END = 0.5
 # a later stage takes the D/G curvature ratio measured at its start when it differs from
 # the metric in use by more than this factor
 _REMEASURE = 10.0
+# eigenvalues within this many temperatures of lambda_max enter the smoothed function and
+# its gradient (weights down to exp(-_WINDOW))
+_WINDOW = 40.0
 
 
 def _herm(v: np.ndarray) -> np.ndarray:
@@ -317,24 +321,28 @@ class _Problem:
                 h = h32
         tri = None
         while True:
+            # eigenvectors only in the window of the smoothing (the weights below)
             if r >= n:
                 lam, v = sla.eigh(h, driver="evd", check_finite=False)
+                v = v[:, min(n - 1, int(np.count_nonzero(lam <= lam[-1] - _WINDOW * t))):]
             else:
                 if tri is None:
                     tri = self._tridiag(h)
-                lam, v = _leading_pairs(tri, r)
-            if single:
-                lam, v = lam.astype(float), v.astype(complex if np.iscomplexobj(v) else float)
-            if r >= n or lam[0] < lam[-1] - 40.0 * t:
+                lam, v = _leading_pairs(tri, r, _WINDOW * t)
+            if v is not None:
                 break
             r = min(n, 2 * r)
+        if single:
+            lam, v = lam.astype(float), v.astype(complex if np.iscomplexobj(v) else float)
         if _conj_form(mt):  # hmatrix formed conj(H): its eigenvectors are conj(V)
             v = v.conj()
-        kept = int(np.count_nonzero(lam > lam[-1] - 40.0 * t))
+        kept = v.shape[1]
         self.nvec = max(8, min(r, 2 * kept + 4))
         lmax = lam[-1]
-        z = (lam - lmax) / t
-        keep = z > -40.0
+        z = (lam[lam.size - kept:] - lmax) / t
+        # (the columns of v: the eigenvalues above lmax - _WINDOW t; in double precision
+        # the same test as z > -_WINDOW up to rounding, an excluded weight exp(-_WINDOW))
+        keep = z > -_WINDOW
         ez = np.exp(z[keep])
         sez = ez.sum()
         f = lmax + t * np.log(sez)
@@ -589,7 +597,7 @@ def _g_external(x: np.ndarray, lay: _Layout, scale: float) -> np.ndarray:
     return _g_map(x, lay, lambda lam: scale * np.sinh(lam))
 
 
-def _leading_pairs(tri, r: int):
+def _leading_pairs(tri, r: int, span: float | None = None):
     """Return the ``r`` largest eigenpairs (ascending) of a matrix from ``_tridiag``.
 
     LAPACK ``?stemr`` (MRRR, Dhillon, Parlett 2004) on the tridiagonal, eigenvectors back-
@@ -597,12 +605,20 @@ def _leading_pairs(tri, r: int):
     part: ``Q = H(1) ... H(n-1)`` of ``?hetrd`` with ``lower``): the steps of ``?heevr``
     without its copy, scaling and workspace queries (at 168 channels 2.4 ms instead of
     3.7 ms per call). A failed step falls back to ``scipy.linalg.eigh``.
+
+    With ``span``, only the eigenvectors of the eigenvalues above ``lam_max - span`` are
+    back-transformed (the last columns; the back-transformation costs in proportion to
+    them), and none when all ``r`` eigenvalues lie in that window (``v`` None: the caller
+    asks for more).
     """
     h, c, d, e, tau, mqr = tri
     n = h.shape[0]
 
     def fallback():  # scipy's heevr driver
-        return sla.eigh(h, subset_by_index=[n - r, n - 1], driver="evr", check_finite=False)
+        lam, v = sla.eigh(h, subset_by_index=[n - r, n - 1], driver="evr",
+                          check_finite=False)
+        return lam, v if span is None else v[:, min(r - 1, np.count_nonzero(
+            lam <= lam[-1] - span)):]
 
     if c is None:
         return fallback()
@@ -613,14 +629,22 @@ def _leading_pairs(tri, r: int):
                           lwork=18 * n, liwork=10 * n)
     if info != 0 or m != r:
         return fallback()
-    v = np.zeros((n, r), dtype=c.dtype, order="F")
-    v[:] = z[:, :r]
+    w = w[:r].copy()
+    j0 = 0
+    if span is not None:
+        if r < n and not w[0] < w[-1] - span:
+            return w, None
+        # (the top one always: a single-precision lam_max far out, on a trial step, can
+        # exceed span / eps_32)
+        j0 = min(r - 1, int(np.count_nonzero(w <= w[-1] - span)))
+    v = np.zeros((n, r - j0), dtype=c.dtype, order="F")
+    v[:] = z[:, j0:r]
     if n > 1:
-        cq, _, info = mqr("L", "N", c[1:, :n - 1], tau, v[1:], lwork=max(1, 64 * r))
+        cq, _, info = mqr("L", "N", c[1:, :n - 1], tau, v[1:], lwork=max(1, 64 * (r - j0)))
         if info != 0:
             return fallback()
         v[1:] = cq
-    return w[:r].copy(), v
+    return w, v
 
 
 def _conj_form(mt: np.ndarray) -> bool:
@@ -844,7 +868,7 @@ def upper_bound(m: np.ndarray, st: Structure, *, x0: np.ndarray | None = None,
                     # rad/s 0.1030 -> 0.1018; 20 / 60 mixed AB13MD cases 415 / 746 -> 354 /
                     # 661 evaluations; unscaled: 564 evaluations on the 168 x 168 case).
                     # Not where the ratio was re-measured (a new metric starts afresh).
-                    h_carry = h_prev * (t / t_prev)
+                    h_carry = h_prev.scaled(t / t_prev)
                 if stages == 1 and h_carry is None:
                     if ratio is None and maxiter >= _PROBE_MIN_ITER:
                         ratio = _curvature_ratio(prob, x, t)
@@ -870,7 +894,7 @@ def upper_bound(m: np.ndarray, st: Structure, *, x0: np.ndarray | None = None,
                     return state["stop"] or state["retemper"]
 
                 bout: dict = {}
-                x, nit = _bfgs(lambda v, t=t: prob.fun(v, t), x, maxiter - used, stop,
+                x, nit = bfgs(lambda v, t=t: prob.fun(v, t), x, maxiter - used, stop,
                                fdec=max(1e-5 * t, 0.05 * tol * abs(best_l)), metric=metric,
                                h0=h_carry, out=bout)
                 used += nit
@@ -920,92 +944,3 @@ def ynd_matrix(m: np.ndarray, dhat: np.ndarray, gtilde: np.ndarray, beta: float)
     dy = q4 @ dhat
     a = dy @ m @ np.linalg.inv(dy) / beta
     return qm4 @ (a - 1j * gh) @ qm4
-
-
-
-def _bfgs(fun, x: np.ndarray, maxiter: int, stop=None, ftol: float = 1e-15,
-          fdec: float = 0.0, window: int = 8, metric: np.ndarray | None = None,
-          h0: np.ndarray | None = None, out: dict | None = None):
-    """Dense BFGS with O(p^2) inverse-Hessian updates and a weak Wolfe line search.
-
-    The bisection-expansion line search of Lewis and Overton (2013, "Nonsmooth optimization
-    via quasi-Newton methods", Math. Prog. 141) keeps BFGS well defined on the nearly
-    nonsmooth smoothed eigenvalue function. ``metric`` (positive, one per parameter) is the
-    diagonal of the initial inverse Hessian (before the usual ``s'y / y'Hy`` scaling of the
-    first step); None is the identity. ``h0`` continues from a previous inverse Hessian
-    instead (upper triangle valid; no first-step scaling), and ``out["h"]`` receives the
-    final one (a retempered stage continues with it). Returns the last iterate and
-    iteration count.
-    """
-    f, g = fun(x)
-    p = x.size
-    hd = np.ones(p) if metric is None else metric
-    dg = np.arange(p)
-    h = np.zeros((p, p), order="F")
-    h[dg, dg] = hd
-    hg = hd * g  # H g, kept up to date so that each iteration needs one product with H
-    if h0 is not None:  # continue with a previous inverse Hessian (upper triangle valid)
-        h = np.asfortranarray(h0)
-        hg = sla.blas.dsymv(1.0, h, g)
-    nit = 0
-    hist = [f]
-    c1, c2 = 1e-4, 0.9
-    while nit < maxiter:
-        nit += 1
-        d = -hg
-        gd = float(g @ d)
-        if not gd < 0:
-            h[:] = 0.0
-            h[dg, dg] = hd
-            d = -hd * g
-            gd = -float(g @ (hd * g))
-            if gd == 0:
-                break
-        lo, hi, step = 0.0, np.inf, 1.0
-        ok = False
-        for _ in range(50):
-            xn = x + step * d
-            fn, gn = fun(xn)
-            if not np.isfinite(fn) or fn > f + c1 * step * gd:
-                hi = step
-            elif float(gn @ d) < c2 * gd:
-                lo = step
-            else:
-                ok = True
-                break
-            step = 2.0 * lo if hi == np.inf else 0.5 * (lo + hi)
-        if not ok:
-            if np.isfinite(fn) and fn < f:
-                x, f, g = xn, fn, gn
-            break
-        s_vec = xn - x
-        y_vec = gn - g
-        sy = float(s_vec @ y_vec)
-        f_old = f
-        x, f, g = xn, fn, gn
-        if sy > 1e-14 * np.linalg.norm(s_vec) * np.linalg.norm(y_vec):
-            if nit == 1 and h0 is None:  # H is still diag(hd): scale it (Shanno-Phua)
-                hs = hd * (sy / float(y_vec @ (hd * y_vec)))
-                h[dg, dg] = hs
-                hgn = hs * gn
-                hy = hs * y_vec
-            else:
-                hgn = sla.blas.dsymv(1.0, h, gn)
-                hy = hgn + d  # H gn - H g, with H g = -d of this iteration
-            rho = 1.0 / sy
-            # H+ = H + s u^T + u s^T, u = (rho^2 y'Hy + rho)/2 s - rho H y (upper triangle)
-            u = 0.5 * (rho * rho * float(y_vec @ hy) + rho) * s_vec - rho * hy
-            h = sla.blas.dsyr2(1.0, s_vec, u, a=h, overwrite_a=1)
-            hg = hgn + s_vec * float(u @ gn) + u * float(s_vec @ gn)
-        else:
-            hg = sla.blas.dsymv(1.0, h, g)
-        if stop is not None and stop():
-            break
-        if abs(f_old - f) <= ftol * max(abs(f), 1e-300):
-            break
-        hist.append(f)
-        if fdec > 0 and len(hist) > window and hist[-1 - window] - f < fdec:
-            break
-    if out is not None:
-        out["h"] = h
-    return x, nit
