@@ -164,28 +164,69 @@ class _Problem:
         self.last_x = None
         self._lam_cache: dict[bytes, float] = {}
         self._lwork: dict = {}  # LAPACK workspace sizes of _tridiag per (type, n)
+        self._classes = self._size_classes()
 
     # -- parameter unpacking -------------------------------------------------------------
+    def _size_classes(self) -> list:
+        """Per block size ``k``: the D and G groups of that size and their parameter slices.
+
+        The Hermitian parameter blocks of one size are decomposed by one stacked ``eigh``
+        call (and their matrix functions formed by one product) rather than one call per
+        group: on the 168-channel repeated-real case 5 calls instead of 11.
+        """
+        lay = self.lay
+        by_k: dict[int, list] = {}
+        for gi, g in enumerate(lay.dgroups):
+            by_k.setdefault(g.k, []).append(("d", gi, len(g.blocks), lay.slices[("d", gi)]))
+        for gi, g in enumerate(lay.ggroups):
+            by_k.setdefault(g.k, []).append(("g", gi, len(g.blocks), lay.slices[("g", gi)]))
+        return sorted(by_k.items())
+
     def unpack(self, x: np.ndarray):
+        """Return the scalar log-D parameters, the ``Dh`` blocks and the ``Gt`` blocks at ``x``.
+
+        Also keeps each group's eigendecomposition (``_deig``, ``_geig``: for the chain rule
+        of the gradient) and the inverses of the ``Dh`` blocks (``_dinv``, from the same
+        eigendecomposition).
+        """
         lay = self.lay
         s = x[lay.slices["s"]]
-        dh = []
-        self._deig = []
-        for gi, g in enumerate(lay.dgroups):
-            v = x[lay.slices[("d", gi)]].reshape(len(g.blocks), g.k, g.k)
-            # log parametrisation Dh = expm(S), S Hermitian: D stays positive definite
-            # and its steps are relative (scale invariant), like exp(s) for scalars
-            lam, q = np.linalg.eigh(_herm(v))
-            self._deig.append((lam, q))
-            dh.append(_fun_herm(q, np.exp(lam)))
-        gt = []
-        self._geig = []
-        for gi, g in enumerate(lay.ggroups):
-            v = x[lay.slices[("g", gi)]].reshape(len(g.blocks), g.k, g.k)
-            # Gt = gscale sinh(X), X Hermitian (module docstring)
-            lam, q = np.linalg.eigh(_herm(v))
-            self._geig.append((lam, q))
-            gt.append(_fun_herm(q, self.gscale * np.sinh(lam)))
+        dh: list = [None] * len(lay.dgroups)
+        dinv: list = [None] * len(lay.dgroups)
+        gt: list = [None] * len(lay.ggroups)
+        self._deig = [None] * len(lay.dgroups)
+        self._geig = [None] * len(lay.ggroups)
+        for k, parts in self._classes:
+            v = np.concatenate([x[sl] for _, _, _, sl in parts]).reshape(-1, k, k)
+            if k == 1:
+                lam, q = v[:, :, 0].astype(float), np.ones_like(v, dtype=complex)
+            else:
+                lam, q = np.linalg.eigh(_herm(v))
+            fq, fv = [], []
+            pos = 0
+            for kind, gi, nb, _ in parts:
+                lq = (lam[pos:pos + nb], q[pos:pos + nb])
+                pos += nb
+                if kind == "d":
+                    # log parametrisation Dh = expm(S), S Hermitian: D stays positive
+                    # definite and its steps are relative (scale invariant), like exp(s)
+                    self._deig[gi] = lq
+                    fq += [lq[1], lq[1]]
+                    fv += [np.exp(lq[0]), np.exp(-lq[0])]
+                else:  # Gt = gscale sinh(X), X Hermitian (module docstring)
+                    self._geig[gi] = lq
+                    fq.append(lq[1])
+                    fv.append(self.gscale * np.sinh(lq[0]))
+            f = _fun_herm(np.concatenate(fq), np.concatenate(fv))
+            pos = 0
+            for kind, gi, nb, _ in parts:
+                if kind == "d":
+                    dh[gi], dinv[gi] = f[pos:pos + nb], f[pos + nb:pos + 2 * nb]
+                    pos += 2 * nb
+                else:
+                    gt[gi] = f[pos:pos + nb]
+                    pos += nb
+        self._dinv = dinv
         return s, dh, gt
 
     def scaled(self, s, dh):
@@ -196,10 +237,8 @@ class _Problem:
         rs[self.row_has_s] = es[self.s_of_row[self.row_has_s]]
         cs[self.col_has_s] = 1.0 / es[self.s_of_col[self.col_has_s]]
         mt = self.m * rs[:, None] * cs[None, :]
-        dinv = []
-        for g, d in zip(self.lay.dgroups, dh, strict=True):
-            di = np.linalg.inv(d)
-            dinv.append(di)
+        dinv = self._dinv  # of the same unpack (Q exp(-lam) Q^H)
+        for g, d, di in zip(self.lay.dgroups, dh, dinv, strict=True):
             mt[g.idx_q.ravel(), :] = np.matmul(d, mt[g.idx_q, :]).reshape(-1, mt.shape[1])
             cols = np.matmul(np.swapaxes(mt[:, g.idx_p], 0, 1), di)  # (m, n, k)
             mt[:, g.idx_p.ravel()] = np.swapaxes(cols, 0, 1).reshape(mt.shape[0], -1)
@@ -370,6 +409,9 @@ class _Problem:
             gs -= np.bincount(self.s_of_col[self.col_has_s], weights=qr[self.col_has_s],
                               minlength=ns)
             grad[lay.slices["s"]] = gs
+        # the matrix D and G blocks: gradients with respect to Dh and Gt, then the chain
+        # rule through the matrix functions, one stacked product per block size
+        zmat: dict = {}
         for gi, (g, di) in enumerate(zip(lay.dgroups, dinv, strict=True)):
             kl = 2.0 * np.matmul(mv[g.idx_q, :], np.swapaxes(uw[g.idx_q, :].conj(), 1, 2))
             kr = 2.0 * np.matmul(vt[g.idx_p, :], np.swapaxes(um[:, g.idx_p], 0, 1))
@@ -383,10 +425,7 @@ class _Problem:
             same = np.abs(dl) < 1e-9
             phi = np.where(same, 0.5 * (el[:, :, None] + el[:, None, :]),
                            de / np.where(same, 1.0, dl))
-            zd = _frechet_herm(q, phi, zd)
-            zr, zi = zd.real, zd.imag
-            grad[lay.slices[("d", gi)]] = (0.5 * (zr + np.swapaxes(zr, 1, 2))
-                                           + 0.5 * (zi - np.swapaxes(zi, 1, 2))).ravel()
+            zmat[("d", gi)] = (q, phi, zd)
         for gi, g in enumerate(lay.ggroups):
             y = np.matmul(mv[g.idx_q, :] * w[None, None, :],
                           np.swapaxes(vt[g.idx_p, :].conj(), 1, 2))
@@ -398,8 +437,21 @@ class _Problem:
             small = np.abs(half) < 1e-8
             sinhc = np.where(small, 1.0, np.sinh(half) / np.where(small, 1.0, half))
             phi = self.gscale * np.cosh(0.5 * (lam[:, :, None] + lam[:, None, :])) * sinhc
-            zz = _frechet_herm(q, phi, zz)
-            grad[lay.slices[("g", gi)]] = (zz.real + zz.imag).ravel()
+            zmat[("g", gi)] = (q, phi, zz)
+        for _, parts in self._classes:
+            keys = [(kind, gi) for kind, gi, _, _ in parts]
+            zs = _frechet_herm(*(np.concatenate([zmat[key][j] for key in keys])
+                                 for j in range(3)))
+            pos = 0
+            for kind, _, nb, sl in parts:
+                z = zs[pos:pos + nb]
+                pos += nb
+                zr, zi = z.real, z.imag
+                if kind == "d":
+                    grad[sl] = (0.5 * (zr + np.swapaxes(zr, 1, 2))
+                                + 0.5 * (zi - np.swapaxes(zi, 1, 2))).ravel()
+                else:
+                    grad[sl] = (zr + zi).ravel()
         return f, grad
 
     # -- starting point ----------------------------------------------------------------
