@@ -69,9 +69,12 @@ def traced():
     orig = _upper._Problem.fun
 
     def fun(self, x, t):
+        n0 = self.nfev
         f, g = orig(self, x, t)
-        # last_lmax is set by this call only when it returned a finite value
-        trace.append(float(np.sqrt(max(self.last_lmax, 0.0))) if np.isfinite(f) else np.inf)
+        if self.nfev > n0:  # not a repeat of the curvature probe's evaluation (memo)
+            # last_lmax is set by this call only when it returned a finite value
+            trace.append(float(np.sqrt(max(self.last_lmax, 0.0))) if np.isfinite(f)
+                         else np.inf)
         return f, g
 
     _upper._Problem.fun = fun

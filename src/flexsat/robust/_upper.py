@@ -165,6 +165,9 @@ class _Problem:
         self._lam_cache: dict[bytes, float] = {}
         self._lwork: dict = {}  # LAPACK workspace sizes of _tridiag per (type, n)
         self._classes = self._size_classes()
+        # (x bytes, (t, gscale), f, grad, lambda_max) of an evaluation that the next call
+        # may repeat (see _curvature_ratio)
+        self.memo = None
 
     # -- parameter unpacking -------------------------------------------------------------
     def _size_classes(self) -> list:
@@ -333,6 +336,13 @@ class _Problem:
 
     # -- smoothed objective and gradient -----------------------------------------------
     def fun(self, x, t):
+        memo, self.memo = self.memo, None
+        if memo is not None and memo[1] == (t, self.gscale) and memo[0] == x.tobytes():
+            # the curvature probe's evaluation (double precision) at the point where BFGS
+            # then starts, with the same temperature and G scale
+            f, grad, self.last_lmax = memo[2], memo[3].copy(), memo[4]
+            self.last_x, self.last_single = x, False
+            return f, grad
         self.nfev += 1
         with np.errstate(over="ignore", invalid="ignore"):
             f, grad = self._fun(x, t)
@@ -614,6 +624,7 @@ def _curvature_ratio(prob: _Problem, x: np.ndarray, t: float) -> float | None:
     single, prob.single = prob.single, False
     try:
         f0, g0 = prob.fun(x, t)
+        lmax0 = prob.last_lmax if np.isfinite(f0) else None
         rng = np.random.default_rng(0)
         curv = []
         for mask in (~isg, isg):
@@ -623,6 +634,8 @@ def _curvature_ratio(prob: _Problem, x: np.ndarray, t: float) -> float | None:
             curv.append(float(z @ (g1 - g0)) / (h * np.count_nonzero(mask)))
     finally:
         prob.single = single
+    if lmax0 is not None:  # BFGS starts at x at the same t: its first evaluation (memo)
+        prob.memo = (x.tobytes(), (t, prob.gscale), f0, g0.copy(), lmax0)
     if not (np.isfinite(f0) and np.isfinite(f1) and curv[0] > 0 and curv[1] > 0):
         return None  # a nonconvex or overflowing start: no measured ratio, identity
     return curv[0] / curv[1]
