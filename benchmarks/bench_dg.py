@@ -125,8 +125,50 @@ def spacecraft_cases(maxiter: int = 3000, tol: float = 1e-3, names=None) -> dict
             res, best, wall = solve_traced(mats[name], blocks, tol=tol, maxiter=maxiter)
             row = summarise(best, res.upper, REFERENCE.get(name))
             row.update(omega=CASES[name], time_s=round(wall, 2),
+                       ms_per_evaluation=round(1e3 * wall / max(1, row["nfev"]), 2),
                        exhausted=bool(res.info["budget_exhausted"]),
                        stages=int(res.info["stages"]))
+            out[name] = row
+    return out
+
+
+def eval_cost(reps: int = 40, rounds: int = 3) -> dict:
+    """Cost of one D,G function-and-gradient evaluation (ms) on the 152-channel matrices.
+
+    At the Osborne start with G = 0 scaled like the solver's start (``gscale`` the starting
+    bound) and a temperature ``1e-3 lambda_max``, in double and in single precision: the
+    same point and work for any version of the solver (no dependence on the trajectory,
+    which rounding alone changes: see the module docstring), best of ``rounds``.
+    """
+    from flexsat.robust import _upper
+    from flexsat.robust._blas import blas_threads
+    from flexsat.robust._structure import parse_blocks
+
+    loaded = load_cases()
+    if loaded is None:
+        return {"skipped": f"{DATA} absent"}
+    mats, blocks = loaded
+    out = {}
+    with blas_threads(1):
+        for name in CASES:
+            m = mats[name]
+            st = parse_blocks(blocks, m.shape)
+            lay = _upper._layout(st)
+            prob = _upper._Problem(m / np.max(np.abs(m)), st, lay)
+            x = prob.osborne()
+            lam = prob.lam_max(x)
+            prob.gscale = float(np.sqrt(lam))
+            t = 1e-3 * lam
+            row = {"nparam": int(lay.nparam)}
+            for label, single in (("double", False), ("single", True)):
+                prob.single = single
+                best = np.inf
+                for _ in range(rounds):
+                    t0 = time.perf_counter()
+                    for _ in range(reps):
+                        prob.fun(x, t)
+                    best = min(best, (time.perf_counter() - t0) / reps)
+                row[f"ms_{label}"] = round(1e3 * best, 3)
             out[name] = row
     return out
 
@@ -178,8 +220,8 @@ def small_cases() -> dict:
 
 
 def run() -> dict:
-    return {"spacecraft_a_152": spacecraft_cases(), "repeated_real_168": case_168(),
-            "small": small_cases()}
+    return {"spacecraft_a_152": spacecraft_cases(), "eval_cost_152": eval_cost(),
+            "repeated_real_168": case_168(), "small": small_cases()}
 
 
 if __name__ == "__main__":

@@ -100,9 +100,15 @@ _RETEMPER_END = 0.5
 # a later stage takes the D/G curvature ratio measured at its start when it differs from
 # the metric in use by more than this factor
 _REMEASURE = 10.0
+# the evaluations that need at least this fraction of the eigenpairs take all of them
+# from ?heevd (see _Problem._fun)
+_EVD_FRAC = 1.0 / 3.0
 # eigenvalues within this many temperatures of lambda_max enter the smoothed function and
-# its gradient (weights down to exp(-_WINDOW))
-_WINDOW = 40.0
+# its gradient: weights down to exp(-30) = 9e-14 of the largest, the rounding level of
+# their double-precision sums (40 before; on spacecraft A's 152-channel loop at 73.71
+# rad/s, where the window holds much of the spectrum, 44 eigenvectors on average over
+# 1000 iterations instead of 58; 20 gave 41, and its truncation would be above rounding)
+_WINDOW = 30.0
 
 
 def _herm(v: np.ndarray) -> np.ndarray:
@@ -370,8 +376,10 @@ class _Problem:
                 h = h32
         tri = None
         while True:
-            # eigenvectors only in the window of the smoothing (the weights below)
-            if r >= n:
+            # eigenvectors only in the window of the smoothing (the weights below); all of
+            # them by ?heevd from _EVD_FRAC n on (hetrd + stemr + unmqr at 152 channels:
+            # 3.0 / 4.5 / 5.5 ms for 32 / 64 / 100 pairs, heevd 4.3 ms for all)
+            if r >= _EVD_FRAC * n:
                 lam, v = sla.eigh(h, driver="evd", check_finite=False)
                 v = v[:, min(n - 1, int(np.count_nonzero(lam <= lam[-1] - _WINDOW * t))):]
             else:
