@@ -163,6 +163,10 @@ class _Problem:
         self.row_has_s = self.s_of_row >= 0
         self.nvec = 16
         self.col_has_s = self.s_of_col >= 0
+        self._has_s = bool(len(lay.scalar_blocks))
+        # whether the G blocks cover every row of Gt Mt (all blocks real)
+        self._g_all = sum(len(g.blocks) * g.k for g in lay.ggroups) == st.n_p
+        self._tbuf = None  # work array of hmatrix
         self.nfev = 0
         self.gscale = 1.0  # Gt = gscale sinh(X) (module docstring)
         self.single = False
@@ -245,12 +249,14 @@ class _Problem:
         es = np.exp(s)
         rs[self.row_has_s] = es[self.s_of_row[self.row_has_s]]
         cs[self.col_has_s] = 1.0 / es[self.s_of_col[self.col_has_s]]
-        mt = self.m * rs[:, None] * cs[None, :]
+        # one complex pass (the real outer product is cheap); the column products write
+        # their (n, m, k) result straight into the columns (no reshaped copy)
+        mt = self.m * (rs[:, None] * cs[None, :]) if self._has_s else self.m.copy()
         dinv = self._dinv  # of the same unpack (Q exp(-lam) Q^H)
         for g, d, di in zip(self.lay.dgroups, dh, dinv, strict=True):
             mt[g.idx_q.ravel(), :] = np.matmul(d, mt[g.idx_q, :]).reshape(-1, mt.shape[1])
             cols = np.matmul(np.swapaxes(mt[:, g.idx_p], 0, 1), di)  # (m, n, k)
-            mt[:, g.idx_p.ravel()] = np.swapaxes(cols, 0, 1).reshape(mt.shape[0], -1)
+            mt[:, g.idx_p] = np.swapaxes(cols, 0, 1)
         return mt, dinv
 
     def hmatrix(self, mt, gt):
@@ -267,11 +273,19 @@ class _Problem:
         else:
             h = mt.conj().T @ mt
         if gt:
-            t = np.zeros((self.st.n_p, self.st.n_p), dtype=complex)
+            # A = j Gt Mt row block by row block (every row when all blocks are real),
+            # then H (or conj(H)) += A + A^H in place: conj(A) + A^T for conj(H)
+            n = self.st.n_p
+            t = self._tbuf  # work array (reused: a fresh zeroed one cost 0.3 ms at 168)
+            if t is None:
+                t = self._tbuf = np.zeros((n, n), dtype=complex)
+            if not self._g_all:
+                t.fill(0.0)
             for g, gg in zip(self.lay.ggroups, gt, strict=True):
-                t[g.idx_p.ravel(), :] = np.matmul(gg, mt[g.idx_q, :]).reshape(-1, t.shape[1])
-            t = 1j * t
-            h = h + (t.conj() + t.T if conj else t + t.conj().T)
+                t[g.idx_p.ravel(), :] = np.matmul(1j * gg, mt[g.idx_q, :]).reshape(-1, n)
+            h += t.T if conj else t
+            np.conjugate(t, out=t)
+            h += t if conj else t.T
         return h
 
     def _forms(self, x):
