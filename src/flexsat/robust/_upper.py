@@ -195,12 +195,12 @@ class _Problem:
             by_k.setdefault(g.k, []).append(("g", gi, len(g.blocks), lay.slices[("g", gi)]))
         return sorted(by_k.items())
 
-    def unpack(self, x: np.ndarray):
+    def unpack(self, x: np.ndarray, with_g: bool = True):
         """Return the scalar log-D parameters, the ``Dh`` blocks and the ``Gt`` blocks at ``x``.
 
         Also keeps each group's eigendecomposition (``_deig``, ``_geig``: for the chain rule
         of the gradient) and the inverses of the ``Dh`` blocks (``_dinv``, from the same
-        eigendecomposition).
+        eigendecomposition). ``with_g`` False leaves the ``Gt`` blocks out (None).
         """
         lay = self.lay
         s = x[lay.slices["s"]]
@@ -210,6 +210,10 @@ class _Problem:
         self._deig = [None] * len(lay.dgroups)
         self._geig = [None] * len(lay.ggroups)
         for k, parts in self._classes:
+            if not with_g:
+                parts = [part for part in parts if part[0] == "d"]
+                if not parts:
+                    continue
             v = np.concatenate([x[sl] for _, _, _, sl in parts]).reshape(-1, k, k)
             if k == 1:
                 lam, q = v[:, :, 0].astype(float), np.ones_like(v, dtype=complex)
@@ -531,7 +535,7 @@ class _Problem:
         good = x
         for sweep in range(sweeps + 1):
             try:
-                s, dh, _ = self.unpack(x)
+                s, dh, _ = self.unpack(x, with_g=False)
                 mt, _ = self.scaled(s, dh)
             except np.linalg.LinAlgError:  # a numerically singular D block: keep the last
                 return good  # usable scalings
@@ -987,7 +991,10 @@ def upper_bound(m: np.ndarray, st: Structure, *, x0: np.ndarray | None = None,
                 used += nit
                 h_prev, t_prev = bout["h"], t
                 exhausted = used >= maxiter and not state["stop"]
-                lam = prob.lam_max(x)
+                if prob.last_x is x and not prob.last_single:
+                    lam = prob.last_lmax  # x's own double-precision evaluation
+                else:
+                    lam = prob.lam_max(x)
                 if lam < best_l:
                     best_l, best_x = lam, x.copy()
                 if not (state["stop"] or state["retemper"]) and best_l < _RETEMPER_END * l_stage:
