@@ -11,6 +11,14 @@ Cases (issue 14/16 bottleneck):
 * two small no-regression cases: random 20 x 20 and 60 x 60 mixed 1x1 real/complex blocks
   against SLICOT AB13MD (as ``bench_mu``).
 
+* ``eval_cost``: ms per D,G function-and-gradient evaluation at a fixed point of each
+  152-channel matrix (double and single precision), a cost independent of the trajectory.
+
+The long 152-channel runs are chaotic: rounding alone changes their trajectories. Main's
+solver on the same matrices times 1 + 1e-14 (the solver normalises M, so only rounding
+differs): 13.52 rad/s at 500 evaluations 0.336 -> 0.257, 266.37 rad/s at 3000
+evaluations 0.129 -> 0.228. Compare versions over a few such perturbations, not one run.
+
 The bound "after N evaluations" is the best exact ``lambda_max`` of (1) at any scalings
 the solver evaluated within its first N evaluations (each a valid certificate, so the
 solver could return it). The references are the best bounds any method reached
