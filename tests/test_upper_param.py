@@ -90,3 +90,66 @@ def test_leading_pairs_match_numpy_eigh(dtype):
             np.testing.assert_allclose(lam, ref, rtol=0, atol=tol * ref[-1])
             res = np.linalg.norm(h @ v - v * lam) / np.linalg.norm(h)
             assert res < tol and np.linalg.norm(v.conj().T @ v - np.eye(r)) < 10 * tol
+
+
+def test_leading_pairs_window_back_transforms_only_the_window():
+    """With ``span``, the eigenvectors of the eigenvalues above ``lam_max - span`` (numpy's
+    eigh), and None when all ``r`` computed eigenvalues lie inside the window."""
+    rng = np.random.default_rng(8)
+    st = parse_blocks([[-2, 0], [-1, 0]])
+    prob = _upper._Problem(np.eye(3), st, _upper._layout(st))
+    n = 60
+    a = crandn(rng, n, n)
+    h = a @ a.conj().T
+    ref, vref = np.linalg.eigh(h)
+    span = 0.5 * (ref[-1] - ref[-8])  # fewer than 8 eigenvalues inside
+    lam, v = _upper._leading_pairs(prob._tridiag(np.asfortranarray(np.tril(h))), 12, span)
+    inside = ref > ref[-1] - span
+    assert v.shape == (n, int(np.count_nonzero(inside)))
+    np.testing.assert_allclose(lam, ref[-12:], rtol=0, atol=1e-12 * ref[-1])
+    # the same invariant subspace as numpy's eigenvectors (distinct eigenvalues)
+    proj = vref[:, inside].conj().T @ v
+    np.testing.assert_allclose(np.abs(proj), np.eye(v.shape[1]), atol=1e-9)
+    wide, none = _upper._leading_pairs(prob._tridiag(np.asfortranarray(np.tril(h))), 4,
+                                       ref[-1] - ref[0])
+    assert none is None and wide.shape == (4,)
+
+
+_REAL60 = [[-k, 0] for k in (3, 1, 2, 4, 1, 3, 2, 5, 1, 2, 3, 4, 2, 1, 3, 2, 4, 3, 2, 3, 4,
+                             2, 3)]
+_MIXED60 = [[-3, 0], [2, 0], [-1, 0], [3, 3], [-2, 0], [4, 0], [1, 0], [-4, 0], [2, 0],
+            [-2, 0], [1, 2], [-3, 0], [3, 0], [-1, 0], [-2, 0], [2, 1], [-3, 0], [4, 0],
+            [-2, 0], [1, 0], [-3, 0], [2, 0], [-1, 0], [3, 0]]
+
+
+@pytest.mark.parametrize("blocks", [_REAL60, _MIXED60], ids=["real", "mixed"])
+def test_h_matrix_and_gradient_at_60_channels_match_dense_forms(blocks):
+    """At about 60 channels (partial eigen-window via stemr; all blocks real, or with
+    complex and full blocks): the eigenvalues of the solver's H (lower triangle) equal
+    numpy's of ``Mt^H Mt + j (Gt Mt - Mt^H Gt^H)`` formed from the dense scalings, and the
+    gradient matches central differences."""
+    rng = np.random.default_rng(4)
+    st = parse_blocks(blocks)
+    n = st.n_p
+    m = crandn(rng, st.n_q, st.n_p)
+    st = parse_blocks(blocks, m.shape)
+    lay = _upper._layout(st)
+    prob = _upper._Problem(m / np.abs(m).max(), st, lay)
+    x = prob.osborne() + 0.3 * rng.standard_normal(lay.nparam)
+    prob.gscale = 0.7
+    s, dh, gt, mt, dinv, h = prob._forms(x)
+    dhl, dhr, gtl = _upper._dense_scalings(prob, x)
+    mtd = dhl @ prob.m @ np.linalg.inv(dhr)
+    j = 1j * (gtl @ mtd)
+    want = np.linalg.eigvalsh(mtd.conj().T @ mtd + j + j.conj().T)
+    got = np.linalg.eigvalsh(np.tril(h) + np.tril(h, -1).conj().T)
+    np.testing.assert_allclose(got, want, rtol=0, atol=1e-10 * want[-1])
+    lam = want[-1]
+    t = 0.02 * lam  # a window of a few eigenvalues: stemr, not the full eigh
+    f, g = prob.fun(x, t)
+    assert 3 < prob.nvec < n / 3
+    hstep = 1e-6
+    idx = rng.choice(lay.nparam, 25, replace=False)
+    fd = np.array([(prob.fun(x + hstep * e, t)[0] - prob.fun(x - hstep * e, t)[0])
+                   / (2 * hstep) for e in np.eye(lay.nparam)[idx]])
+    assert np.max(np.abs(fd - g[idx])) <= 1e-6 * max(1.0, np.max(np.abs(g)))
