@@ -175,6 +175,9 @@ class _Problem:
         self._lam_cache: dict[bytes, float] = {}
         self._lwork: dict = {}  # LAPACK workspace sizes of _tridiag per (type, n)
         self._classes = self._size_classes()
+        # the D group with the same blocks as each G group (all-real sizes k >= 2), or None
+        dblocks = {(g.k, g.blocks.tobytes()): gi for gi, g in enumerate(lay.dgroups)}
+        self._g_to_d = [dblocks.get((g.k, g.blocks.tobytes())) for g in lay.ggroups]
         # (x bytes, (t, gscale), f, grad, lambda_max) of an evaluation that the next call
         # may repeat (see _curvature_ratio)
         self.memo = None
@@ -208,6 +211,7 @@ class _Problem:
         dinv: list = [None] * len(lay.dgroups)
         gt: list = [None] * len(lay.ggroups)
         self._deig = [None] * len(lay.dgroups)
+        self._dexp = [None] * len(lay.dgroups)  # exp of the eigenvalues of S
         self._geig = [None] * len(lay.ggroups)
         for k, parts in self._classes:
             if not with_g:
@@ -228,8 +232,9 @@ class _Problem:
                     # log parametrisation Dh = expm(S), S Hermitian: D stays positive
                     # definite and its steps are relative (scale invariant), like exp(s)
                     self._deig[gi] = lq
+                    self._dexp[gi] = np.exp(lq[0])
                     fq += [lq[1], lq[1]]
-                    fv += [np.exp(lq[0]), np.exp(-lq[0])]
+                    fv += [self._dexp[gi], np.exp(-lq[0])]
                 else:  # Gt = gscale sinh(X), X Hermitian (module docstring)
                     self._geig[gi] = lq
                     fq.append(lq[1])
@@ -448,14 +453,17 @@ class _Problem:
         # the matrix D and G blocks: gradients with respect to Dh and Gt, then the chain
         # rule through the matrix functions, one stacked product per block size
         zmat: dict = {}
+        rows: dict = {}  # the rows of mv and vt of a D group, shared with its G group
         for gi, (g, di) in enumerate(zip(lay.dgroups, dinv, strict=True)):
-            kl = 2.0 * np.matmul(mv[g.idx_q, :], np.swapaxes(uw[g.idx_q, :].conj(), 1, 2))
-            kr = 2.0 * np.matmul(vt[g.idx_p, :], np.swapaxes(um[:, g.idx_p], 0, 1))
+            mvq, vtp = mv[g.idx_q, :], vt[g.idx_p, :]
+            rows[gi] = (mvq, vtp)
+            kl = 2.0 * np.matmul(mvq, np.swapaxes(uw[g.idx_q, :].conj(), 1, 2))
+            kr = 2.0 * np.matmul(vtp, np.swapaxes(um[:, g.idx_p], 0, 1))
             kd = kl - kr
             zd = np.swapaxes(np.matmul(di, kd), 1, 2).conj()  # (Dh^-1 K)^H
             # chain rule through expm on Hermitian S = Q diag(l) Q^H (divided differences)
             lam, q = self._deig[gi]
-            el = np.exp(lam)
+            el = self._dexp[gi]
             dl = lam[:, :, None] - lam[:, None, :]
             de = el[:, :, None] - el[:, None, :]
             same = np.abs(dl) < 1e-9
@@ -463,8 +471,10 @@ class _Problem:
                            de / np.where(same, 1.0, dl))
             zmat[("d", gi)] = (q, phi, zd)
         for gi, g in enumerate(lay.ggroups):
-            y = np.matmul(mv[g.idx_q, :] * w[None, None, :],
-                          np.swapaxes(vt[g.idx_p, :].conj(), 1, 2))
+            same_d = self._g_to_d[gi]
+            mvq, vtp = (rows[same_d] if same_d is not None
+                        else (mv[g.idx_q, :], vt[g.idx_p, :]))
+            y = np.matmul(mvq * w[None, None, :], np.swapaxes(vtp.conj(), 1, 2))
             zz = 1j * (y - np.swapaxes(y, 1, 2).conj())
             # chain rule through Gt = sinh(X) (divided differences of sinh, written
             # cosh(mean) sinhc(half difference) to stay accurate for close eigenvalues)
