@@ -213,6 +213,8 @@ class _Problem:
         self._deig = [None] * len(lay.dgroups)
         self._dexp = [None] * len(lay.dgroups)  # exp of the eigenvalues of S
         self._geig = [None] * len(lay.ggroups)
+        if with_g:
+            self._cq: dict = {}
         for k, parts in self._classes:
             if not with_g:
                 parts = [part for part in parts if part[0] == "d"]
@@ -239,6 +241,8 @@ class _Problem:
                     self._geig[gi] = lq
                     fq.append(lq[1])
                     fv.append(self.gscale * np.sinh(lq[0]))
+            if with_g:
+                self._cq[k] = q  # the class's eigenvectors, for the gradient's chain rule
             f = _fun_herm(np.concatenate(fq), np.concatenate(fv))
             pos = 0
             for kind, gi, nb, _ in parts:
@@ -462,14 +466,14 @@ class _Problem:
             kd = kl - kr
             zd = np.swapaxes(np.matmul(di, kd), 1, 2).conj()  # (Dh^-1 K)^H
             # chain rule through expm on Hermitian S = Q diag(l) Q^H (divided differences)
-            lam, q = self._deig[gi]
+            lam = self._deig[gi][0]
             el = self._dexp[gi]
             dl = lam[:, :, None] - lam[:, None, :]
             de = el[:, :, None] - el[:, None, :]
             same = np.abs(dl) < 1e-9
             phi = np.where(same, 0.5 * (el[:, :, None] + el[:, None, :]),
                            de / np.where(same, 1.0, dl))
-            zmat[("d", gi)] = (q, phi, zd)
+            zmat[("d", gi)] = (phi, zd)
         for gi, g in enumerate(lay.ggroups):
             same_d = self._g_to_d[gi]
             mvq, vtp = (rows[same_d] if same_d is not None
@@ -478,16 +482,16 @@ class _Problem:
             zz = 1j * (y - np.swapaxes(y, 1, 2).conj())
             # chain rule through Gt = sinh(X) (divided differences of sinh, written
             # cosh(mean) sinhc(half difference) to stay accurate for close eigenvalues)
-            lam, q = self._geig[gi]
+            lam = self._geig[gi][0]
             half = 0.5 * (lam[:, :, None] - lam[:, None, :])
             small = np.abs(half) < 1e-8
             sinhc = np.where(small, 1.0, np.sinh(half) / np.where(small, 1.0, half))
             phi = self.gscale * np.cosh(0.5 * (lam[:, :, None] + lam[:, None, :])) * sinhc
-            zmat[("g", gi)] = (q, phi, zz)
-        for _, parts in self._classes:
+            zmat[("g", gi)] = (phi, zz)
+        for k, parts in self._classes:
             keys = [(kind, gi) for kind, gi, _, _ in parts]
-            zs = _frechet_herm(*(np.concatenate([zmat[key][j] for key in keys])
-                                 for j in range(3)))
+            zs = _frechet_herm(self._cq[k], *(np.concatenate([zmat[key][j] for key in keys])
+                                              for j in (0, 1)))
             pos = 0
             for kind, _, nb, sl in parts:
                 z = zs[pos:pos + nb]
