@@ -36,7 +36,8 @@ there (3000 iterations for a bound that ``expm`` reaches in about 400 on a 76 x 
 29-block spacecraft case). Start: Osborne balancing of the block-norm matrix (Osborne
 1960), then a matrix analogue for the repeated blocks (``Dh^2 A Dh^2 = B`` for the Gram
 matrices ``A``, ``B`` of the block's rows and columns, a matrix geometric mean). Refinement:
-dense BFGS (O(p^2) BLAS rank-2 updates, weak Wolfe line search as in Lewis, Overton 2013)
+BFGS (full inverse Hessian, kept as a base plus pending rank-2 corrections: see ``_qn``;
+weak Wolfe line search as in Lewis, Overton 2013)
 on the log-sum-exp smoothing ``t log sum exp(lambda_i / t)`` of lambda_max in (1), with
 ``t`` driven to 0 in stages (a continuation on the nonsmooth maximum eigenvalue; cf. Lewis,
 Overton 1996 on eigenvalue optimisation), ``t`` relative to the current bound: a stage is
@@ -48,9 +49,12 @@ it re-measures the metric), the G parameters scaled in the quasi-Newton metric
 (see ``_metric``; measured at the start and again where a later stage starts), the
 coarse stages (``t`` at least ``1e-3`` relative) with their eigenpairs in single precision
 when its errors are below ``1e-3 t``. One function and gradient costs one partial
-Hermitian eigendecomposition (leading eigenpairs only: LAPACK ``hetrd``, ``stemr``,
-``unmqr``, see ``_leading_pairs``) and a few matrix products (gradients from the leading
-eigenvectors, block-diagonal parts only). The returned bound is the exact lambda_max of (1) at the
+Hermitian eigendecomposition (leading eigenvalues by LAPACK ``hetrd`` and ``stemr``, only
+the eigenvectors inside the smoothing window back-transformed by ``unmqr``, see
+``_leading_pairs``; ``heevd`` when the window needs a third of them) and a few matrix
+products (gradients from the window's eigenvectors, block-diagonal parts only, the
+Hermitian parameter blocks of one size decomposed by one stacked ``eigh``). The returned
+bound is the exact lambda_max of (1) at the
 final scalings, so the certificate holds independently of the smoothing and of the
 solver's convergence.
 """
