@@ -36,7 +36,8 @@ there (3000 iterations for a bound that ``expm`` reaches in about 400 on a 76 x 
 29-block spacecraft case). Start: Osborne balancing of the block-norm matrix (Osborne
 1960), then a matrix analogue for the repeated blocks (``Dh^2 A Dh^2 = B`` for the Gram
 matrices ``A``, ``B`` of the block's rows and columns, a matrix geometric mean). Refinement:
-dense BFGS (O(p^2) BLAS rank-2 updates, weak Wolfe line search as in Lewis, Overton 2013)
+BFGS (full inverse Hessian, kept as a base plus pending rank-2 corrections: see ``_qn``;
+weak Wolfe line search as in Lewis, Overton 2013)
 on the log-sum-exp smoothing ``t log sum exp(lambda_i / t)`` of lambda_max in (1), with
 ``t`` driven to 0 in stages (a continuation on the nonsmooth maximum eigenvalue; cf. Lewis,
 Overton 1996 on eigenvalue optimisation), ``t`` relative to the current bound: a stage is
@@ -48,9 +49,12 @@ it re-measures the metric), the G parameters scaled in the quasi-Newton metric
 (see ``_metric``; measured at the start and again where a later stage starts), the
 coarse stages (``t`` at least ``1e-3`` relative) with their eigenpairs in single precision
 when its errors are below ``1e-3 t``. One function and gradient costs one partial
-Hermitian eigendecomposition (leading eigenpairs only: LAPACK ``hetrd``, ``stemr``,
-``unmqr``, see ``_leading_pairs``) and a few matrix products (gradients from the leading
-eigenvectors, block-diagonal parts only). The returned bound is the exact lambda_max of (1) at the
+Hermitian eigendecomposition (leading eigenvalues by LAPACK ``hetrd`` and ``stemr``, only
+the eigenvectors inside the smoothing window back-transformed by ``unmqr``, see
+``_leading_pairs``; ``heevd`` when the window needs a third of them) and a few matrix
+products (gradients from the window's eigenvectors, block-diagonal parts only, the
+Hermitian parameter blocks of one size decomposed by one stacked ``eigh``). The returned
+bound is the exact lambda_max of (1) at the
 final scalings, so the certificate holds independently of the smoothing and of the
 solver's convergence.
 """
@@ -62,6 +66,7 @@ from dataclasses import dataclass
 import numpy as np
 import scipy.linalg as sla
 
+from ._qn import bfgs
 from ._structure import COMPLEX, FULL, REAL, Structure, parse_blocks
 
 # sweeps of the matrix balancing of the repeated-block D scalings after the scalar Osborne
@@ -99,6 +104,15 @@ _RETEMPER_END = 0.5
 # a later stage takes the D/G curvature ratio measured at its start when it differs from
 # the metric in use by more than this factor
 _REMEASURE = 10.0
+# the evaluations that need at least this fraction of the eigenpairs take all of them
+# from ?heevd (see _Problem._fun)
+_EVD_FRAC = 1.0 / 3.0
+# eigenvalues within this many temperatures of lambda_max enter the smoothed function and
+# its gradient: weights down to exp(-30) = 9e-14 of the largest, the rounding level of
+# their double-precision sums (40 before; on spacecraft A's 152-channel loop at 73.71
+# rad/s, where the window holds much of the spectrum, 44 eigenvectors on average over
+# 1000 iterations instead of 58; 20 gave 41, and its truncation would be above rounding)
+_WINDOW = 30.0
 
 
 def _herm(v: np.ndarray) -> np.ndarray:
@@ -153,6 +167,10 @@ class _Problem:
         self.row_has_s = self.s_of_row >= 0
         self.nvec = 16
         self.col_has_s = self.s_of_col >= 0
+        self._has_s = bool(len(lay.scalar_blocks))
+        # whether the G blocks cover every row of Gt Mt (all blocks real)
+        self._g_all = sum(len(g.blocks) * g.k for g in lay.ggroups) == st.n_p
+        self._tbuf = None  # work array of hmatrix
         self.nfev = 0
         self.gscale = 1.0  # Gt = gscale sinh(X) (module docstring)
         self.single = False
@@ -160,28 +178,85 @@ class _Problem:
         self.last_x = None
         self._lam_cache: dict[bytes, float] = {}
         self._lwork: dict = {}  # LAPACK workspace sizes of _tridiag per (type, n)
+        self._classes = self._size_classes()
+        # the D group with the same blocks as each G group (all-real sizes k >= 2), or None
+        dblocks = {(g.k, g.blocks.tobytes()): gi for gi, g in enumerate(lay.dgroups)}
+        self._g_to_d = [dblocks.get((g.k, g.blocks.tobytes())) for g in lay.ggroups]
+        # (x bytes, (t, gscale), f, grad, lambda_max) of an evaluation that the next call
+        # may repeat (see _curvature_ratio)
+        self.memo = None
 
     # -- parameter unpacking -------------------------------------------------------------
-    def unpack(self, x: np.ndarray):
+    def _size_classes(self) -> list:
+        """Per block size ``k``: the D and G groups of that size and their parameter slices.
+
+        The Hermitian parameter blocks of one size are decomposed by one stacked ``eigh``
+        call (and their matrix functions formed by one product) rather than one call per
+        group: on the 168-channel repeated-real case 5 calls instead of 11.
+        """
+        lay = self.lay
+        by_k: dict[int, list] = {}
+        for gi, g in enumerate(lay.dgroups):
+            by_k.setdefault(g.k, []).append(("d", gi, len(g.blocks), lay.slices[("d", gi)]))
+        for gi, g in enumerate(lay.ggroups):
+            by_k.setdefault(g.k, []).append(("g", gi, len(g.blocks), lay.slices[("g", gi)]))
+        return sorted(by_k.items())
+
+    def unpack(self, x: np.ndarray, with_g: bool = True):
+        """Return the scalar log-D parameters, the ``Dh`` blocks and the ``Gt`` blocks at ``x``.
+
+        Also keeps each group's eigendecomposition (``_deig``, ``_geig``: for the chain rule
+        of the gradient) and the inverses of the ``Dh`` blocks (``_dinv``, from the same
+        eigendecomposition). ``with_g`` False leaves the ``Gt`` blocks out (None).
+        """
         lay = self.lay
         s = x[lay.slices["s"]]
-        dh = []
-        self._deig = []
-        for gi, g in enumerate(lay.dgroups):
-            v = x[lay.slices[("d", gi)]].reshape(len(g.blocks), g.k, g.k)
-            # log parametrisation Dh = expm(S), S Hermitian: D stays positive definite
-            # and its steps are relative (scale invariant), like exp(s) for scalars
-            lam, q = np.linalg.eigh(_herm(v))
-            self._deig.append((lam, q))
-            dh.append(_fun_herm(q, np.exp(lam)))
-        gt = []
-        self._geig = []
-        for gi, g in enumerate(lay.ggroups):
-            v = x[lay.slices[("g", gi)]].reshape(len(g.blocks), g.k, g.k)
-            # Gt = gscale sinh(X), X Hermitian (module docstring)
-            lam, q = np.linalg.eigh(_herm(v))
-            self._geig.append((lam, q))
-            gt.append(_fun_herm(q, self.gscale * np.sinh(lam)))
+        dh: list = [None] * len(lay.dgroups)
+        dinv: list = [None] * len(lay.dgroups)
+        gt: list = [None] * len(lay.ggroups)
+        self._deig = [None] * len(lay.dgroups)
+        self._dexp = [None] * len(lay.dgroups)  # exp of the eigenvalues of S
+        self._geig = [None] * len(lay.ggroups)
+        if with_g:
+            self._cq: dict = {}
+        for k, parts in self._classes:
+            if not with_g:
+                parts = [part for part in parts if part[0] == "d"]
+                if not parts:
+                    continue
+            v = np.concatenate([x[sl] for _, _, _, sl in parts]).reshape(-1, k, k)
+            if k == 1:
+                lam, q = v[:, :, 0].astype(float), np.ones_like(v, dtype=complex)
+            else:
+                lam, q = np.linalg.eigh(_herm(v))
+            fq, fv = [], []
+            pos = 0
+            for kind, gi, nb, _ in parts:
+                lq = (lam[pos:pos + nb], q[pos:pos + nb])
+                pos += nb
+                if kind == "d":
+                    # log parametrisation Dh = expm(S), S Hermitian: D stays positive
+                    # definite and its steps are relative (scale invariant), like exp(s)
+                    self._deig[gi] = lq
+                    self._dexp[gi] = np.exp(lq[0])
+                    fq += [lq[1], lq[1]]
+                    fv += [self._dexp[gi], np.exp(-lq[0])]
+                else:  # Gt = gscale sinh(X), X Hermitian (module docstring)
+                    self._geig[gi] = lq
+                    fq.append(lq[1])
+                    fv.append(self.gscale * np.sinh(lq[0]))
+            if with_g:
+                self._cq[k] = q  # the class's eigenvectors, for the gradient's chain rule
+            f = _fun_herm(np.concatenate(fq), np.concatenate(fv))
+            pos = 0
+            for kind, gi, nb, _ in parts:
+                if kind == "d":
+                    dh[gi], dinv[gi] = f[pos:pos + nb], f[pos + nb:pos + 2 * nb]
+                    pos += 2 * nb
+                else:
+                    gt[gi] = f[pos:pos + nb]
+                    pos += nb
+        self._dinv = dinv
         return s, dh, gt
 
     def scaled(self, s, dh):
@@ -191,14 +266,14 @@ class _Problem:
         es = np.exp(s)
         rs[self.row_has_s] = es[self.s_of_row[self.row_has_s]]
         cs[self.col_has_s] = 1.0 / es[self.s_of_col[self.col_has_s]]
-        mt = self.m * rs[:, None] * cs[None, :]
-        dinv = []
-        for g, d in zip(self.lay.dgroups, dh, strict=True):
-            di = np.linalg.inv(d)
-            dinv.append(di)
+        # one complex pass (the real outer product is cheap); the column products write
+        # their (n, m, k) result straight into the columns (no reshaped copy)
+        mt = self.m * (rs[:, None] * cs[None, :]) if self._has_s else self.m.copy()
+        dinv = self._dinv  # of the same unpack (Q exp(-lam) Q^H)
+        for g, d, di in zip(self.lay.dgroups, dh, dinv, strict=True):
             mt[g.idx_q.ravel(), :] = np.matmul(d, mt[g.idx_q, :]).reshape(-1, mt.shape[1])
             cols = np.matmul(np.swapaxes(mt[:, g.idx_p], 0, 1), di)  # (m, n, k)
-            mt[:, g.idx_p.ravel()] = np.swapaxes(cols, 0, 1).reshape(mt.shape[0], -1)
+            mt[:, g.idx_p] = np.swapaxes(cols, 0, 1)
         return mt, dinv
 
     def hmatrix(self, mt, gt):
@@ -215,11 +290,19 @@ class _Problem:
         else:
             h = mt.conj().T @ mt
         if gt:
-            t = np.zeros((self.st.n_p, self.st.n_p), dtype=complex)
+            # A = j Gt Mt row block by row block (every row when all blocks are real),
+            # then H (or conj(H)) += A + A^H in place: conj(A) + A^T for conj(H)
+            n = self.st.n_p
+            t = self._tbuf  # work array (reused: a fresh zeroed one cost 0.3 ms at 168)
+            if t is None:
+                t = self._tbuf = np.zeros((n, n), dtype=complex)
+            if not self._g_all:
+                t.fill(0.0)
             for g, gg in zip(self.lay.ggroups, gt, strict=True):
-                t[g.idx_p.ravel(), :] = np.matmul(gg, mt[g.idx_q, :]).reshape(-1, t.shape[1])
-            t = 1j * t
-            h = h + (t.conj() + t.T if conj else t + t.conj().T)
+                t[g.idx_p.ravel(), :] = np.matmul(1j * gg, mt[g.idx_q, :]).reshape(-1, n)
+            h += t.T if conj else t
+            np.conjugate(t, out=t)
+            h += t if conj else t.T
         return h
 
     def _forms(self, x):
@@ -290,6 +373,13 @@ class _Problem:
 
     # -- smoothed objective and gradient -----------------------------------------------
     def fun(self, x, t):
+        memo, self.memo = self.memo, None
+        if memo is not None and memo[1] == (t, self.gscale) and memo[0] == x.tobytes():
+            # the curvature probe's evaluation (double precision) at the point where BFGS
+            # then starts, with the same temperature and G scale
+            f, grad, self.last_lmax = memo[2], memo[3].copy(), memo[4]
+            self.last_x, self.last_single = x, False
+            return f, grad
         self.nfev += 1
         with np.errstate(over="ignore", invalid="ignore"):
             f, grad = self._fun(x, t)
@@ -317,24 +407,30 @@ class _Problem:
                 h = h32
         tri = None
         while True:
-            if r >= n:
+            # eigenvectors only in the window of the smoothing (the weights below); all of
+            # them by ?heevd from _EVD_FRAC n on (hetrd + stemr + unmqr at 152 channels:
+            # 3.0 / 4.5 / 5.5 ms for 32 / 64 / 100 pairs, heevd 4.3 ms for all)
+            if r >= _EVD_FRAC * n:
                 lam, v = sla.eigh(h, driver="evd", check_finite=False)
+                v = v[:, min(n - 1, int(np.count_nonzero(lam <= lam[-1] - _WINDOW * t))):]
             else:
                 if tri is None:
                     tri = self._tridiag(h)
-                lam, v = _leading_pairs(tri, r)
-            if single:
-                lam, v = lam.astype(float), v.astype(complex if np.iscomplexobj(v) else float)
-            if r >= n or lam[0] < lam[-1] - 40.0 * t:
+                lam, v = _leading_pairs(tri, r, _WINDOW * t)
+            if v is not None:
                 break
             r = min(n, 2 * r)
+        if single:
+            lam, v = lam.astype(float), v.astype(complex if np.iscomplexobj(v) else float)
         if _conj_form(mt):  # hmatrix formed conj(H): its eigenvectors are conj(V)
             v = v.conj()
-        kept = int(np.count_nonzero(lam > lam[-1] - 40.0 * t))
+        kept = v.shape[1]
         self.nvec = max(8, min(r, 2 * kept + 4))
         lmax = lam[-1]
-        z = (lam - lmax) / t
-        keep = z > -40.0
+        z = (lam[lam.size - kept:] - lmax) / t
+        # (the columns of v: the eigenvalues above lmax - _WINDOW t; in double precision
+        # the same test as z > -_WINDOW up to rounding, an excluded weight exp(-_WINDOW))
+        keep = z > -_WINDOW
         ez = np.exp(z[keep])
         sez = ez.sum()
         f = lmax + t * np.log(sez)
@@ -362,36 +458,54 @@ class _Problem:
             gs -= np.bincount(self.s_of_col[self.col_has_s], weights=qr[self.col_has_s],
                               minlength=ns)
             grad[lay.slices["s"]] = gs
+        # the matrix D and G blocks: gradients with respect to Dh and Gt, then the chain
+        # rule through the matrix functions, one stacked product per block size
+        zmat: dict = {}
+        rows: dict = {}  # the rows of mv and vt of a D group, shared with its G group
         for gi, (g, di) in enumerate(zip(lay.dgroups, dinv, strict=True)):
-            kl = 2.0 * np.matmul(mv[g.idx_q, :], np.swapaxes(uw[g.idx_q, :].conj(), 1, 2))
-            kr = 2.0 * np.matmul(vt[g.idx_p, :], np.swapaxes(um[:, g.idx_p], 0, 1))
+            mvq, vtp = mv[g.idx_q, :], vt[g.idx_p, :]
+            rows[gi] = (mvq, vtp)
+            kl = 2.0 * np.matmul(mvq, np.swapaxes(uw[g.idx_q, :].conj(), 1, 2))
+            kr = 2.0 * np.matmul(vtp, np.swapaxes(um[:, g.idx_p], 0, 1))
             kd = kl - kr
             zd = np.swapaxes(np.matmul(di, kd), 1, 2).conj()  # (Dh^-1 K)^H
             # chain rule through expm on Hermitian S = Q diag(l) Q^H (divided differences)
-            lam, q = self._deig[gi]
-            el = np.exp(lam)
+            lam = self._deig[gi][0]
+            el = self._dexp[gi]
             dl = lam[:, :, None] - lam[:, None, :]
             de = el[:, :, None] - el[:, None, :]
             same = np.abs(dl) < 1e-9
             phi = np.where(same, 0.5 * (el[:, :, None] + el[:, None, :]),
                            de / np.where(same, 1.0, dl))
-            zd = _frechet_herm(q, phi, zd)
-            zr, zi = zd.real, zd.imag
-            grad[lay.slices[("d", gi)]] = (0.5 * (zr + np.swapaxes(zr, 1, 2))
-                                           + 0.5 * (zi - np.swapaxes(zi, 1, 2))).ravel()
+            zmat[("d", gi)] = (phi, zd)
         for gi, g in enumerate(lay.ggroups):
-            y = np.matmul(mv[g.idx_q, :] * w[None, None, :],
-                          np.swapaxes(vt[g.idx_p, :].conj(), 1, 2))
+            same_d = self._g_to_d[gi]
+            mvq, vtp = (rows[same_d] if same_d is not None
+                        else (mv[g.idx_q, :], vt[g.idx_p, :]))
+            y = np.matmul(mvq * w[None, None, :], np.swapaxes(vtp.conj(), 1, 2))
             zz = 1j * (y - np.swapaxes(y, 1, 2).conj())
             # chain rule through Gt = sinh(X) (divided differences of sinh, written
             # cosh(mean) sinhc(half difference) to stay accurate for close eigenvalues)
-            lam, q = self._geig[gi]
+            lam = self._geig[gi][0]
             half = 0.5 * (lam[:, :, None] - lam[:, None, :])
             small = np.abs(half) < 1e-8
             sinhc = np.where(small, 1.0, np.sinh(half) / np.where(small, 1.0, half))
             phi = self.gscale * np.cosh(0.5 * (lam[:, :, None] + lam[:, None, :])) * sinhc
-            zz = _frechet_herm(q, phi, zz)
-            grad[lay.slices[("g", gi)]] = (zz.real + zz.imag).ravel()
+            zmat[("g", gi)] = (phi, zz)
+        for k, parts in self._classes:
+            keys = [(kind, gi) for kind, gi, _, _ in parts]
+            zs = _frechet_herm(self._cq[k], *(np.concatenate([zmat[key][j] for key in keys])
+                                              for j in (0, 1)))
+            pos = 0
+            for kind, _, nb, sl in parts:
+                z = zs[pos:pos + nb]
+                pos += nb
+                zr, zi = z.real, z.imag
+                if kind == "d":
+                    grad[sl] = (0.5 * (zr + np.swapaxes(zr, 1, 2))
+                                + 0.5 * (zi - np.swapaxes(zi, 1, 2))).ravel()
+                else:
+                    grad[sl] = (zr + zi).ravel()
         return f, grad
 
     # -- starting point ----------------------------------------------------------------
@@ -439,7 +553,7 @@ class _Problem:
         good = x
         for sweep in range(sweeps + 1):
             try:
-                s, dh, _ = self.unpack(x)
+                s, dh, _ = self.unpack(x, with_g=False)
                 mt, _ = self.scaled(s, dh)
             except np.linalg.LinAlgError:  # a numerically singular D block: keep the last
                 return good  # usable scalings
@@ -554,6 +668,7 @@ def _curvature_ratio(prob: _Problem, x: np.ndarray, t: float) -> float | None:
     single, prob.single = prob.single, False
     try:
         f0, g0 = prob.fun(x, t)
+        lmax0 = prob.last_lmax if np.isfinite(f0) else None
         rng = np.random.default_rng(0)
         curv = []
         for mask in (~isg, isg):
@@ -563,6 +678,8 @@ def _curvature_ratio(prob: _Problem, x: np.ndarray, t: float) -> float | None:
             curv.append(float(z @ (g1 - g0)) / (h * np.count_nonzero(mask)))
     finally:
         prob.single = single
+    if lmax0 is not None:  # BFGS starts at x at the same t: its first evaluation (memo)
+        prob.memo = (x.tobytes(), (t, prob.gscale), f0, g0.copy(), lmax0)
     if not (np.isfinite(f0) and np.isfinite(f1) and curv[0] > 0 and curv[1] > 0):
         return None  # a nonconvex or overflowing start: no measured ratio, identity
     return curv[0] / curv[1]
@@ -589,7 +706,7 @@ def _g_external(x: np.ndarray, lay: _Layout, scale: float) -> np.ndarray:
     return _g_map(x, lay, lambda lam: scale * np.sinh(lam))
 
 
-def _leading_pairs(tri, r: int):
+def _leading_pairs(tri, r: int, span: float | None = None):
     """Return the ``r`` largest eigenpairs (ascending) of a matrix from ``_tridiag``.
 
     LAPACK ``?stemr`` (MRRR, Dhillon, Parlett 2004) on the tridiagonal, eigenvectors back-
@@ -597,12 +714,20 @@ def _leading_pairs(tri, r: int):
     part: ``Q = H(1) ... H(n-1)`` of ``?hetrd`` with ``lower``): the steps of ``?heevr``
     without its copy, scaling and workspace queries (at 168 channels 2.4 ms instead of
     3.7 ms per call). A failed step falls back to ``scipy.linalg.eigh``.
+
+    With ``span``, only the eigenvectors of the eigenvalues above ``lam_max - span`` are
+    back-transformed (the last columns; the back-transformation costs in proportion to
+    them), and none when all ``r`` eigenvalues lie in that window (``v`` None: the caller
+    asks for more).
     """
     h, c, d, e, tau, mqr = tri
     n = h.shape[0]
 
     def fallback():  # scipy's heevr driver
-        return sla.eigh(h, subset_by_index=[n - r, n - 1], driver="evr", check_finite=False)
+        lam, v = sla.eigh(h, subset_by_index=[n - r, n - 1], driver="evr",
+                          check_finite=False)
+        return lam, v if span is None else v[:, min(r - 1, np.count_nonzero(
+            lam <= lam[-1] - span)):]
 
     if c is None:
         return fallback()
@@ -613,14 +738,22 @@ def _leading_pairs(tri, r: int):
                           lwork=18 * n, liwork=10 * n)
     if info != 0 or m != r:
         return fallback()
-    v = np.zeros((n, r), dtype=c.dtype, order="F")
-    v[:] = z[:, :r]
+    w = w[:r].copy()
+    j0 = 0
+    if span is not None:
+        if r < n and not w[0] < w[-1] - span:
+            return w, None
+        # (the top one always: a single-precision lam_max far out, on a trial step, can
+        # exceed span / eps_32)
+        j0 = min(r - 1, int(np.count_nonzero(w <= w[-1] - span)))
+    v = np.zeros((n, r - j0), dtype=c.dtype, order="F")
+    v[:] = z[:, j0:r]
     if n > 1:
-        cq, _, info = mqr("L", "N", c[1:, :n - 1], tau, v[1:], lwork=max(1, 64 * r))
+        cq, _, info = mqr("L", "N", c[1:, :n - 1], tau, v[1:], lwork=max(1, 64 * (r - j0)))
         if info != 0:
             return fallback()
         v[1:] = cq
-    return w[:r].copy(), v
+    return w, v
 
 
 def _conj_form(mt: np.ndarray) -> bool:
@@ -844,7 +977,7 @@ def upper_bound(m: np.ndarray, st: Structure, *, x0: np.ndarray | None = None,
                     # rad/s 0.1030 -> 0.1018; 20 / 60 mixed AB13MD cases 415 / 746 -> 354 /
                     # 661 evaluations; unscaled: 564 evaluations on the 168 x 168 case).
                     # Not where the ratio was re-measured (a new metric starts afresh).
-                    h_carry = h_prev * (t / t_prev)
+                    h_carry = h_prev.scaled(t / t_prev)
                 if stages == 1 and h_carry is None:
                     if ratio is None and maxiter >= _PROBE_MIN_ITER:
                         ratio = _curvature_ratio(prob, x, t)
@@ -870,13 +1003,16 @@ def upper_bound(m: np.ndarray, st: Structure, *, x0: np.ndarray | None = None,
                     return state["stop"] or state["retemper"]
 
                 bout: dict = {}
-                x, nit = _bfgs(lambda v, t=t: prob.fun(v, t), x, maxiter - used, stop,
+                x, nit = bfgs(lambda v, t=t: prob.fun(v, t), x, maxiter - used, stop,
                                fdec=max(1e-5 * t, 0.05 * tol * abs(best_l)), metric=metric,
                                h0=h_carry, out=bout)
                 used += nit
                 h_prev, t_prev = bout["h"], t
                 exhausted = used >= maxiter and not state["stop"]
-                lam = prob.lam_max(x)
+                if prob.last_x is x and not prob.last_single:
+                    lam = prob.last_lmax  # x's own double-precision evaluation
+                else:
+                    lam = prob.lam_max(x)
                 if lam < best_l:
                     best_l, best_x = lam, x.copy()
                 if not (state["stop"] or state["retemper"]) and best_l < _RETEMPER_END * l_stage:
@@ -920,92 +1056,3 @@ def ynd_matrix(m: np.ndarray, dhat: np.ndarray, gtilde: np.ndarray, beta: float)
     dy = q4 @ dhat
     a = dy @ m @ np.linalg.inv(dy) / beta
     return qm4 @ (a - 1j * gh) @ qm4
-
-
-
-def _bfgs(fun, x: np.ndarray, maxiter: int, stop=None, ftol: float = 1e-15,
-          fdec: float = 0.0, window: int = 8, metric: np.ndarray | None = None,
-          h0: np.ndarray | None = None, out: dict | None = None):
-    """Dense BFGS with O(p^2) inverse-Hessian updates and a weak Wolfe line search.
-
-    The bisection-expansion line search of Lewis and Overton (2013, "Nonsmooth optimization
-    via quasi-Newton methods", Math. Prog. 141) keeps BFGS well defined on the nearly
-    nonsmooth smoothed eigenvalue function. ``metric`` (positive, one per parameter) is the
-    diagonal of the initial inverse Hessian (before the usual ``s'y / y'Hy`` scaling of the
-    first step); None is the identity. ``h0`` continues from a previous inverse Hessian
-    instead (upper triangle valid; no first-step scaling), and ``out["h"]`` receives the
-    final one (a retempered stage continues with it). Returns the last iterate and
-    iteration count.
-    """
-    f, g = fun(x)
-    p = x.size
-    hd = np.ones(p) if metric is None else metric
-    dg = np.arange(p)
-    h = np.zeros((p, p), order="F")
-    h[dg, dg] = hd
-    hg = hd * g  # H g, kept up to date so that each iteration needs one product with H
-    if h0 is not None:  # continue with a previous inverse Hessian (upper triangle valid)
-        h = np.asfortranarray(h0)
-        hg = sla.blas.dsymv(1.0, h, g)
-    nit = 0
-    hist = [f]
-    c1, c2 = 1e-4, 0.9
-    while nit < maxiter:
-        nit += 1
-        d = -hg
-        gd = float(g @ d)
-        if not gd < 0:
-            h[:] = 0.0
-            h[dg, dg] = hd
-            d = -hd * g
-            gd = -float(g @ (hd * g))
-            if gd == 0:
-                break
-        lo, hi, step = 0.0, np.inf, 1.0
-        ok = False
-        for _ in range(50):
-            xn = x + step * d
-            fn, gn = fun(xn)
-            if not np.isfinite(fn) or fn > f + c1 * step * gd:
-                hi = step
-            elif float(gn @ d) < c2 * gd:
-                lo = step
-            else:
-                ok = True
-                break
-            step = 2.0 * lo if hi == np.inf else 0.5 * (lo + hi)
-        if not ok:
-            if np.isfinite(fn) and fn < f:
-                x, f, g = xn, fn, gn
-            break
-        s_vec = xn - x
-        y_vec = gn - g
-        sy = float(s_vec @ y_vec)
-        f_old = f
-        x, f, g = xn, fn, gn
-        if sy > 1e-14 * np.linalg.norm(s_vec) * np.linalg.norm(y_vec):
-            if nit == 1 and h0 is None:  # H is still diag(hd): scale it (Shanno-Phua)
-                hs = hd * (sy / float(y_vec @ (hd * y_vec)))
-                h[dg, dg] = hs
-                hgn = hs * gn
-                hy = hs * y_vec
-            else:
-                hgn = sla.blas.dsymv(1.0, h, gn)
-                hy = hgn + d  # H gn - H g, with H g = -d of this iteration
-            rho = 1.0 / sy
-            # H+ = H + s u^T + u s^T, u = (rho^2 y'Hy + rho)/2 s - rho H y (upper triangle)
-            u = 0.5 * (rho * rho * float(y_vec @ hy) + rho) * s_vec - rho * hy
-            h = sla.blas.dsyr2(1.0, s_vec, u, a=h, overwrite_a=1)
-            hg = hgn + s_vec * float(u @ gn) + u * float(s_vec @ gn)
-        else:
-            hg = sla.blas.dsymv(1.0, h, g)
-        if stop is not None and stop():
-            break
-        if abs(f_old - f) <= ftol * max(abs(f), 1e-300):
-            break
-        hist.append(f)
-        if fdec > 0 and len(hist) > window and hist[-1 - window] - f < fdec:
-            break
-    if out is not None:
-        out["h"] = h
-    return x, nit
