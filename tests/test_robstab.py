@@ -521,3 +521,53 @@ def test_a_false_goal_is_disproved_by_the_lower_bound_before_any_cold_re_solve(m
     assert res.margin.lower <= true_margin <= res.margin.upper * (1 + 1e-8)
     assert res.margin.upper == pytest.approx(true_margin, rel=1e-4)
     check_worst_case(res, ["a0", "a1", "a2"])
+
+
+def test_early_disproof_compares_the_perturbation_with_the_goal_in_box_units():
+    # 1 - 2 delta / (s + 1) = 0 at delta = 1/2 (w = 0): margin exactly 0.5. A goal
+    # below it (0.25) is proven, not "disproved" (the early search once reached
+    # 1 / margin_goal = 4 times the box and took the perturbation of size 0.5 for a
+    # disproof); goals above it (0.6, 2) are disproved by that verified perturbation.
+    import control
+
+    m = control.ss(-1.0, [[1.0]], [[2.0]], [[0.0]])
+    for goal, disproved in ((0.25, False), (0.6, True), (2.0, True)):
+        res = flexsat.robstab((m, [("a", 1)]), margin_goal=goal, refine_disproved=False)
+        lo, hi = res.margin
+        assert lo <= 0.5 + 1e-9 and hi == pytest.approx(0.5, rel=1e-6), goal
+        assert ("disproved" in res.message) is disproved, (goal, res.message)
+        if not disproved:
+            assert lo >= goal
+
+
+def test_early_disproof_polishes_a_crossing_just_outside_the_goals_box(monkeypatch):
+    """The early search's rays reach 10 % beyond the goal's box; a crossing found there is
+    polished by the real-mu local search at its frequency, and disproves the goal when
+    it ends inside. Here the rays are replaced by one crossing at 1.05 times the exact
+    margin (cubic family, closed-form real mu) along the worst direction, beyond a goal
+    of 1.02 times the margin: only the polish can disprove it."""
+    from scipy.optimize import minimize_scalar
+
+    from flexsat.robust import _analysis
+
+    par = (6.0, 11.0, 6.0, 1.0, 2.0, 1.5)
+    peak = minimize_scalar(lambda x: -cubic3_real_mu(x, *par), bounds=(2.0, 2.6),
+                           method="bounded", options={"xatol": 1e-10})
+    true_margin = -1.0 / peak.fun
+    exact = flexsat.robstab(cubic3_lfr(*par), margin_goal=None)
+    d = np.array([exact.worst_case["normalized"][n] for n in ("a0", "a1", "a2")])
+    d = d / np.max(np.abs(d))
+    calls = []
+
+    def one_crossing(loop, starts, rho_max, rho_min=0.0):
+        calls.append(rho_max)
+        return [(1.05 * true_margin, d)] if 1.05 * true_margin <= rho_max else []
+
+    monkeypatch.setattr(_analysis, "_crossings", one_crossing)
+    goal = 1.02 * true_margin
+    res = flexsat.robstab(cubic3_lfr(*par), margin_goal=goal, refine_disproved=False)
+    assert calls and calls[0] == pytest.approx(1.1 * goal)
+    assert "disproved by the first search" in res.message
+    assert res.margin.upper == pytest.approx(true_margin, rel=1e-4)
+    assert res.margin.lower <= true_margin
+    check_worst_case(res, ["a0", "a1", "a2"])

@@ -32,6 +32,7 @@ from ._results import Margin, MuCurve, RobstabResult
 from ._structure import parse_blocks
 from ._sweep import lower_curve
 from ._worstcase import (
+    _crossings,
     _ill_posed_worst,
     _local_maxima,
     _pole_starts,
@@ -57,6 +58,11 @@ _TIGHT_GAP = 0.02
 # fraction of the goal's level that a bound must reach to be accepted without more work
 # (the slack widens the certified frequency interval around the point)
 _GOAL_SLACK = 0.9
+# early disproof: the rays reach this many times the goal's box; a crossing found beyond
+# the box is polished (_polish_worst) and disproves the goal if it ends inside
+_EARLY_REACH = 1.1
+_EARLY_RESTARTS = 4  # random sign patterns of the early search (besides the power ones)
+_EARLY_POLISH = 3  # crossings beyond the box polished at most
 
 
 def _dc_point(loop: _Loop, tol: float, maxiter: int, atol: float):
@@ -189,6 +195,7 @@ class Analysis:
         self.loop = _Loop(m, sizes)
         self.refine_disproved = refine_disproved
         self.disproved = False  # goal disproved early, kept for refinement (not proof)
+        self.early_worst: tuple[float, np.ndarray] | None = None  # (rho, direction)
         self.names, self.source = names, source
         self.blocks = [[-int(r), 0] for r in sizes]
         self.st = parse_blocks(self.blocks)
@@ -231,7 +238,7 @@ class Analysis:
         # instead of 57 s, the same margin).
         if not self.ratol:
             grid = self.add_flanks(grid, prev0)
-        if self.early_disproof() and self.ratol:
+        if self.early_disproof() and self.ratol and not self.disproved:
             grid = self.add_flanks(grid, prev0)  # the tightest bounds are wanted: flanks
         self.evaluate(grid)
         t1 = time.perf_counter()
@@ -308,18 +315,37 @@ class Analysis:
     def early_disproof(self) -> bool:
         """Search a destabilising perturbation inside the goal's box (a few rays).
 
-        When one is found the goal is dropped (``self.goal = None``): the tightest bounds
-        are wanted after all, and refined as usual.
+        The rays reach ``_EARLY_REACH`` times the goal's box; a crossing found beyond the
+        box is polished by the real-mu local search at its frequency and counts only if
+        it ends inside (of size at most ``margin_goal``). When one is found the goal is
+        dropped (``self.goal = None``): the tightest bounds are wanted after all, and
+        refined as usual; with ``refine_disproved=False`` the rest of the run needs valid
+        bounds only (rough bounds below the goal's mu level kept, no flanks, no spike
+        re-solves) and the perturbation is a candidate of the final worst-case search.
         """
         if self.goal is None:
             return False
         keys_r = np.array(sorted(self.rough))
         ups_r = np.array([self.rough[float(w)].upper for w in keys_r])
-        early = _worst_case(self.loop, _search_starts(self.loop, self.st, keys_r, ups_r,
-                                                      np.random.default_rng(self.seed), 2),
-                            1.0 / self.margin_goal)
+        edge = self.margin_goal  # a perturbation this large (box units) disproves it
+        starts = _search_starts(self.loop, self.st, keys_r, ups_r,
+                                np.random.default_rng(self.seed), _EARLY_RESTARTS)
+        early = None
+        for rho, d in _crossings(self.loop, starts, _EARLY_REACH * edge)[:_EARLY_POLISH]:
+            if rho > edge and len(self.loop.sizes) > 1:
+                # just outside the box: the real-mu local search at its crossing
+                # frequency can carry it inside (Fig. 10 re-check of spacecraft A: 1.0018
+                # -> 0.9975 in 2 s; the goal was otherwise disproved after 290 s of
+                # refinement). Which crossing a ray finds first is sensitive to rounding:
+                # on that loop with C scaled by 1 +- 1e-14, the crossings found (1.004 to
+                # 1.03) stayed outside, so this is a cheap chance, not a guarantee
+                rho, d = _polish_worst(self.loop, self.blocks, rho, d)
+            if rho <= edge:
+                early = (rho, d)
+                break
         if early is None:
             return False
+        self.early_worst = early
         if self.refine_disproved:
             self.goal = None
         else:
@@ -352,7 +378,10 @@ class Analysis:
                 atol = (min(atol, _GOAL_SLACK * self.goal) if loop.nd <= _TIGHT_ND
                         else _GOAL_SLACK * self.goal)
             cheap = rough.get(float(w))
-            if cheap is not None and cheap.upper <= atol:
+            if cheap is not None and (cheap.upper <= atol or (
+                    self.disproved and cheap.upper <= 1.0 / self.margin_goal)):
+                # (a disproved goal, not refined: a valid rough bound below the goal's
+                # mu level is enough; above it a short solve keeps the peak readable)
                 evals[float(w)] = cheap  # already proves mu <= a fraction of the peak
                 continue
             # warm start from the nearest refined point, never from the rough pass: its
@@ -438,8 +467,11 @@ class Analysis:
         is solved again with four times the iterations, cold and from each neighbour's
         scalings (two-wing loop, Delta 86 x 86: 1.042 at 3.2693 rad/s from an
         under-converged solve, 0.134 with 3000 iterations, neighbours 0.835). The best
-        certificate is kept.
+        certificate is kept. Skipped once the goal is disproved and not to be refined
+        (``refine_disproved=False``): the bounds then need to be valid, not tight.
         """
+        if self.disproved:
+            return 0
         n = 0
         done: set[float] = set()
         evals = self.evals
@@ -658,6 +690,9 @@ class Analysis:
         rho_min = (0.999 * margin_lower if self.certified and np.isfinite(margin_lower)
                    else 0.0)
         found = _worst_case(loop, starts, rho_max, rho_min)
+        if self.early_worst is not None and (found is None
+                                             or self.early_worst[0] < found[0]):
+            found = self.early_worst  # the early disproof's (already polished)
         if (found is None or self.goal is None) and len(loop.sizes) > 1:
             # no crossing from the sign patterns, or the tightest margin asked for: follow
             # the poles near the mu peaks too (a few seconds on the 152-channel loop)

@@ -175,7 +175,20 @@ def _slsqp_shrink(loop: _Loop, delta: np.ndarray, maxiter: int = 60) -> np.ndarr
 
 
 def _worst_case(loop: _Loop, starts: list[np.ndarray], rho_max: float, rho_min: float = 0.0):
-    best = None
+    """Smallest closed-loop crossing ``(rho, d)`` along the starts' rays, or None."""
+    found = _crossings(loop, starts, rho_max, rho_min)
+    return found[0] if found else None
+
+
+def _crossings(loop: _Loop, starts: list[np.ndarray], rho_max: float,
+               rho_min: float = 0.0) -> list[tuple[float, np.ndarray]]:
+    """Closed-loop crossings ``(rho, d)`` of the starts' rays, smallest first.
+
+    Each start's ray is scanned for its first crossing (:func:`_ray_crossing`), which the
+    SLSQP shrink then tries to move closer (:func:`_slsqp_shrink`); ``d`` is normalised
+    to ``max |d_i| = 1``.
+    """
+    found = []
     for d in starts:
         d = d / np.max(np.abs(d))
         rho = _ray_crossing(loop, d, rho_max, rho_min)
@@ -189,9 +202,9 @@ def _worst_case(loop: _Loop, starts: list[np.ndarray], rho_max: float, rho_min: 
                 rho2 = _ray_crossing(loop, d2, min(rho_max, 1.5 * rho), rho_min)
                 if rho2 is not None and rho2 < rho:
                     rho, d = rho2, d2
-        if best is None or rho < best[0]:
-            best = (rho, d)
-    return best
+        found.append((rho, d))
+    found.sort(key=lambda c: c[0])  # stable: the first start wins a tie, as before
+    return found
 
 
 def _polish_worst(loop: _Loop, blocks, rho: float, d: np.ndarray,
