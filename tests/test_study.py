@@ -660,7 +660,7 @@ def test_widen_box_step_of_the_robustness_loop(study, monkeypatch):
 
 
 @pytest.mark.slow
-def test_widened_box_runs_the_worst_case_loop_end_to_end():
+def test_widened_box_runs_the_worst_case_loop_end_to_end(tmp_path):
     """``widen_box`` on a reduced spacecraft A (2 modes per appendage, nominal design): the
     design proven robustly stable on the box fails on the widened one, its worst case
     joins the design models and the redesign stabilises that worst-case spacecraft
@@ -682,6 +682,15 @@ def test_widened_box_runs_the_worst_case_loop_end_to_end():
     assert "widened" in result.conclusion
     assert_redesign_stabilises(result, wide.worst_case.values(), result.specs["nominal"],
                                "nominal", "nominal worst case")
+    # the report's Fig. 19 / 20: the lower-bound curves of the analysis whose worst case
+    # entered the redesign and of the redesign's re-check, their peaks in the caption
+    from flexsat.report.writer import write_report
+
+    write_report(result, tmp_path / "rep")
+    html = (tmp_path / "rep" / "report.html").read_text()
+    assert "<img src='mu_lower.png'" in html and (tmp_path / "rep" / "mu_lower.png").exists()
+    peaks = [f"{float(a.mu.lower.max()):.3g}" for a in (wide, steps[2].analysis)]
+    assert f"the peak goes from {peaks[0]} to {peaks[1]}" in html
 
 
 def test_fig10_example_study_loads_with_the_widening_step():

@@ -437,6 +437,16 @@ class RobustnessAnalysis:
         return bool(self.margin_goal is not None and self.margin_lower >= self.margin_goal)
 
     @property
+    def lower_bound_is_unrefined(self) -> bool:
+        """The goal was disproved: the lower bound is valid but was not refined.
+
+        The study's analyses call `flexsat.robstab` with ``refine_disproved=False``: once a
+        verified perturbation smaller than ``margin_goal`` is found, the decision is
+        taken, and the mu upper bounds are solved only as far as a valid bound needs.
+        """
+        return bool(self.margin_goal is not None and self.margin_upper < self.margin_goal)
+
+    @property
     def critical_frequency(self) -> float:
         """Frequency of the worst case's pole on the imaginary axis (nan without one)."""
         return self.worst_case.frequency if self.worst_case is not None else math.nan

@@ -302,5 +302,7 @@ def _robustness_sentences(analyses: list, box: str) -> list[str]:
         out.append(f"It is NOT robustly stable over {box}{which}: a perturbation inside "
                    f"the box ({hi:.3g} times its size) destabilises the loop"
                    + (f" at {wc.frequency:.4g} rad/s" if wc is not None else "")
-                   + f"; margin between {lo:.3g} and {hi:.3g}.")
+                   + f"; margin between {lo:.3g}"
+                   + (" (valid, not refined once the goal was disproved)"
+                      if best.lower_bound_is_unrefined else "") + f" and {hi:.3g}.")
     return out

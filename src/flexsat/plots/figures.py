@@ -24,7 +24,7 @@ from flexsat.aocs.results import DesignResult, RobustnessAnalysis  # noqa: E402
 from flexsat.lti.freqresp import freqresp  # noqa: E402
 
 __all__ = ["nichols_figure", "controller_bode_figure", "time_response_figure", "mu_figure",
-           "sensitivity_figure", "nichols_data", "template_data"]
+           "mu_lower_figure", "sensitivity_figure", "nichols_data", "template_data"]
 
 AXES = ("X", "Y", "Z")
 
@@ -254,6 +254,55 @@ def mu_figure(analyses: list[RobustnessAnalysis], title: str) -> Figure:
     ax.grid(alpha=0.3, which="both")
     ax.legend(fontsize=8)
     ax.set_title(title)
+    fig.tight_layout()
+    return fig
+
+
+def mu_lower_figure(before: RobustnessAnalysis, after: list[RobustnessAnalysis],
+                    title: str) -> Figure:
+    """Draw the mu lower bound before and after the worst-case redesign (Fig. 19, 20).
+
+    Left: the analysis whose verified worst case entered the redesign (Fig. 19: above 1
+    where a destabilising perturbation inside the box was found); right: the analyses of
+    the redesigned controllers on the same box (Fig. 20). Each curve is the verified
+    lower bound the study computed (0 where none was verified at that frequency), with
+    its peak marked; both panels share the mu axis.
+
+    Parameters
+    ----------
+    before : RobustnessAnalysis
+        The analysis of the design that failed.
+    after : list of RobustnessAnalysis
+        The analyses of the redesigns.
+    title : str
+        Figure title.
+
+    Returns
+    -------
+    matplotlib.figure.Figure
+    """
+    fig, axes = plt.subplots(1, 2, figsize=(12, 4.4), sharey=True)
+    panels = ((axes[0], [before], "Fig. 19: before the redesign"),
+              (axes[1], after, "Fig. 20: after the worst-case redesign"))
+    for ax, analyses, head in panels:
+        for a in analyses:
+            mu = a.mu
+            pos = mu.omega > 0
+            if not np.any(pos):
+                continue
+            w, low = mu.omega[pos], mu.lower[pos]
+            (line,) = ax.semilogx(w, low, lw=1.3, label=f"{a.label} (box x{a.box_scale:.3g})")
+            k = int(np.argmax(low))
+            ax.plot(w[k], low[k], "o", color=line.get_color(), ms=5)
+            ax.annotate(f"{low[k]:.3g} at {w[k]:.4g} rad/s", (w[k], low[k]),
+                        textcoords="offset points", xytext=(6, 6), fontsize=8)
+        ax.axhline(1.0, color="r", lw=0.8)
+        ax.set_xlabel("frequency (rad/s)")
+        ax.set_title(head, fontsize=10)
+        ax.grid(alpha=0.3, which="both")
+        ax.legend(fontsize=8, loc="upper left")
+    axes[0].set_ylabel("mu lower bound")
+    fig.suptitle(title)
     fig.tight_layout()
     return fig
 

@@ -110,6 +110,7 @@ def _analysis_dict(a: RobustnessAnalysis) -> dict:
         "margin_goal": a.margin_goal, "certified": a.certified,
         "robustly_stable": a.robustly_stable,
         "lower_bound_is_goal_limited": a.lower_bound_is_goal_limited,
+        "lower_bound_is_unrefined": a.lower_bound_is_unrefined,
         "critical_frequency_rad_s": a.critical_frequency,
         "mu_peak_frequency_rad_s": a.mu.peak_frequency,
         "mu_peak_upper": float(a.mu.upper.max()) if a.mu.upper.size else None,
@@ -242,6 +243,22 @@ def _figures(result: StudyResult, folder: Path) -> list[tuple[str, str]]:
               "redesign was needed or possible)")
              + "; robust stability where the upper bound is below 1; the lower bound is 0 "
              "where no destabilising perturbation was verified at that frequency.")
+        steps = list(result.robustness)
+        first = next((k for k, s in enumerate(steps) if s.redesign), None)
+        if first is not None:
+            before = steps[first].analysis
+            after = [s.analysis for s in steps[first + 1:]
+                     if s.analysis.design != before.design]
+            if after:
+                peak = [float(a.mu.lower.max()) if a.mu.lower.size else 0.0
+                        for a in (before, after[-1])]
+                save(figures.mu_lower_figure(before, after, "mu lower bound, worst-case "
+                                             "loop (Fig. 10)"), "mu_lower.png",
+                     f"Verified mu lower bound of the {before.design} design (left, Fig. "
+                     f"19) and of its worst-case redesign (right, Fig. 20) on the box x"
+                     f"{before.box_scale:.3g}: the peak goes from {peak[0]:.3g} to "
+                     f"{peak[1]:.3g} (above 1: a destabilising perturbation inside the "
+                     "box).")
     return out
 
 
@@ -412,6 +429,8 @@ def _robustness_html(result: StudyResult) -> list[str]:
         meaning = ("where the proof of the goal stopped (robstab margin_goal="
                    f"{a.margin_goal:g}), not the design's margin"
                    if a.lower_bound_is_goal_limited else
+                   "valid, not refined: the goal was disproved by a verified perturbation"
+                   if a.lower_bound_is_unrefined else
                    ("certified bound" if a.certified else "not certified on every frequency"))
         rows.append([a.label, a.box_scale, a.margin_lower, meaning, a.margin_upper,
                      a.critical_frequency, a.mu.peak_frequency, s.decision, a.time_s])
