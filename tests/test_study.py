@@ -533,6 +533,34 @@ def test_failed_redesign_stops_the_loop_with_its_reason(study, monkeypatch):
     assert "0.25" in steps[0].decision
 
 
+def test_loop_goes_on_while_either_end_of_the_margin_improves(study, monkeypatch):
+    # after a redesign the goal is disproved again, so the analysis's lower end is valid
+    # but unrefined (0.3, below the previous 0.4) while the verified worst case moved out
+    # (0.5 -> 0.55): the margin did improve, and the loop goes on; an analysis that moves
+    # neither end stops it. Stand-ins for the analyses and the syntheses.
+    import flexsat.aocs.worst_case as wc
+    from flexsat.aocs.results import MuCurves, RobustnessAnalysis, WorstCase, WorstCaseParameter
+
+    result = study[0]
+    design = result.designs["challenging"]
+    sc = benchmark_spacecraft()
+    p = WorstCaseParameter("main_body.mass", 1450.0, 1450.0, 0.5)
+
+    def fake(lo, hi):
+        return RobustnessAnalysis("a", "challenging", lo, hi, True, 1.0,
+                                  WorstCase(hi, 3.0, [p], [p]),
+                                  MuCurves(np.ones(1), np.zeros(1), np.ones(1)), 3, 0.0, "")
+
+    seq = iter([fake(0.4, 0.5), fake(0.3, 0.55), fake(0.3, 0.55)])
+    monkeypatch.setattr(wc, "analyse", lambda *a, **k: next(seq))
+    monkeypatch.setattr(wc, "structured_design", lambda *a, **k: design)
+    config = validate_study({**REDUCED, "robustness": {"max_redesigns": 3}})
+    steps, redesigns = wc.robustness_loop(design, sc, Avionics(), config)
+    assert len(redesigns) == 2 and len(steps) == 3
+    assert "redesign 2" in steps[1].decision
+    assert steps[2].decision == "the margin stopped improving: stop"
+
+
 @pytest.mark.slow
 def test_worst_case_gains_of_the_final_design(tmp_path):
     # robustness.worst_case_gains: the wcgain lower bound is reached by the reported

@@ -287,7 +287,7 @@ def robustness_loop(design: DesignResult, spacecraft, avionics, config, client=N
         entry = widened
         scale = widened.box_scale
         grid["box_scale"] = scale
-    best_lower = entry.margin_lower
+    best_lower, best_upper = entry.margin_lower, entry.margin_upper
     for k in range(rob.max_redesigns):
         if entry.margin_lower > 1.0:
             steps.append(RobustnessStep(entry, _stable_decision(entry)))
@@ -332,10 +332,15 @@ def robustness_loop(design: DesignResult, spacecraft, avionics, config, client=N
         entry = analyse(spacecraft, redesign.controller, specs, avionics,
                         f"{design.name} design with {k + 1} worst case(s)", design=name,
                         **grid)
-        if entry.margin_lower <= best_lower and entry.margin_lower <= 1.0:
+        # stopped improving: neither end of the margin bracket moved up (a lower end
+        # left unrefined once the goal was disproved says nothing about the margin: the
+        # verified worst case, the upper end, may still have moved)
+        if (entry.margin_lower <= best_lower and entry.margin_upper <= best_upper
+                and entry.margin_lower <= 1.0):
             steps.append(RobustnessStep(entry, "the margin stopped improving: stop"))
             return steps, redesigns
         best_lower = max(best_lower, entry.margin_lower)
+        best_upper = max(best_upper, entry.margin_upper)
     decision = (_stable_decision(entry) if entry.margin_lower > 1.0
                 else "bound on redesigns reached: stop")
     steps.append(RobustnessStep(entry, decision))
