@@ -378,10 +378,10 @@ class Analysis:
                 atol = (min(atol, _GOAL_SLACK * self.goal) if loop.nd <= _TIGHT_ND
                         else _GOAL_SLACK * self.goal)
             cheap = rough.get(float(w))
-            if cheap is not None and (cheap.upper <= atol or (
-                    self.disproved and cheap.upper <= 1.0 / self.margin_goal)):
-                # (a disproved goal, not refined: a valid rough bound below the goal's
-                # mu level is enough; above it a short solve keeps the peak readable)
+            if cheap is not None and (cheap.upper <= atol or self.disproved):
+                # (a disproved goal, not refined: the rough bound is valid, and enough;
+                # refining those above the goal's mu level cost the Fig. 10 re-check of
+                # spacecraft A 81 s instead of 50 s for a lower end 0.68 instead of 0.13)
                 evals[float(w)] = cheap  # already proves mu <= a fraction of the peak
                 continue
             # warm start from the nearest refined point, never from the rough pass: its
