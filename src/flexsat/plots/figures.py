@@ -227,6 +227,9 @@ def time_response_figure(designs: list[DesignResult], title: str) -> Figure:
 def mu_figure(analyses: list[RobustnessAnalysis], title: str) -> Figure:
     """Bounds of mu over frequency, one pair of curves per analysis (Fig. 19, 20).
 
+    An analysis whose goal was disproved (``lower_bound_is_unrefined``) has its lower
+    bound only: its upper bounds were left unrefined once the decision was taken.
+
     Parameters
     ----------
     analyses : list of RobustnessAnalysis
@@ -245,6 +248,12 @@ def mu_figure(analyses: list[RobustnessAnalysis], title: str) -> Figure:
             continue
         pos = mu.omega > 0
         name = a.label if a.box_scale == 1.0 else f"{a.label} [box x{a.box_scale:.3g}]"
+        if a.lower_bound_is_unrefined:
+            # the goal was disproved: its upper bounds are valid but unrefined (a few
+            # iterations each, up to ten times mu), and set no decision: not drawn
+            ax.semilogx(mu.omega[pos], mu.lower[pos], "--", lw=1.2,
+                        label=f"{name}: lower (upper not refined: goal disproved)")
+            continue
         (line,) = ax.semilogx(mu.omega[pos], mu.upper[pos], lw=1.2, label=f"{name}: upper")
         ax.semilogx(mu.omega[pos], mu.lower[pos], "--", lw=1.2, color=line.get_color(),
                     label=f"{name}: lower")

@@ -242,7 +242,10 @@ def _figures(result: StudyResult, folder: Path) -> list[tuple[str, str]]:
               if redesigned else f"Bounds of mu of the {analyses[0].design} design (no "
               "redesign was needed or possible)")
              + "; robust stability where the upper bound is below 1; the lower bound is 0 "
-             "where no destabilising perturbation was verified at that frequency.")
+             "where no destabilising perturbation was verified at that frequency"
+             + ("; analyses whose goal was disproved by a verified perturbation have their "
+                "lower bound only (their upper bounds were not refined)."
+                if any(a.lower_bound_is_unrefined for a in analyses) else "."))
         steps = list(result.robustness)
         first = next((k for k, s in enumerate(steps) if s.redesign), None)
         if first is not None:
