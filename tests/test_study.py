@@ -708,6 +708,10 @@ def test_widened_box_runs_the_worst_case_loop_end_to_end(tmp_path):
     assert wide.margin_upper < 1.0 and steps[1].redesign == "nominal worst case"
     assert len(steps) == 3 and steps[2].analysis.box_scale == pytest.approx(wide.box_scale)
     assert "widened" in result.conclusion
+    # the conclusion on the widened box is the redesign's analysis (the loop's last)
+    last = steps[2].analysis
+    assert f"({last.label})" in result.conclusion
+    assert f"{last.margin_upper:.3g}" in result.conclusion.split("(Fig. 10).")[1]
     assert_redesign_stabilises(result, wide.worst_case.values(), result.specs["nominal"],
                                "nominal", "nominal worst case")
     # the report's Fig. 19 / 20: the lower-bound curves of the analysis whose worst case

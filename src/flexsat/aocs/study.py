@@ -265,20 +265,28 @@ def _conclusion(result: StudyResult, final: DesignResult) -> str:
         parts += _robustness_sentences([a for a in analyses if a.box_scale == scale], box)
         if wide:
             parts.append(f"The box was then widened to {wide[0].box_scale:.3g} times "
-                         f"(robustness.widen_box), where the {wide[0].design} design fails, "
-                         "for the worst-case loop (Fig. 10).")
-            parts += _robustness_sentences(wide, "the widened box")
+                         f"(robustness.widen_box), where the {wide[0].design} design fails "
+                         f"(a destabilising perturbation at {wide[0].margin_upper:.3g} "
+                         "times the widened box), for the worst-case loop (Fig. 10).")
+            # what the loop ended with on the widened box: its last design's analysis
+            # (the best lower bound among different designs would mix them, and a lower
+            # end left unrefined once the goal was disproved would hide the redesign)
+            parts += _robustness_sentences(wide[-1:], "the widened box",
+                                           name=wide[-1].label if len(wide) > 1 else "")
     return " ".join(parts)
 
 
-def _robustness_sentences(analyses: list, box: str) -> list[str]:
-    """Say what the analyses on one box prove (the best proven margin among them)."""
+def _robustness_sentences(analyses: list, box: str, name: str = "") -> list[str]:
+    """Say what the analyses on one box prove (the best proven margin among them).
+
+    ``name`` labels a single analysis (several are labelled with the best one's).
+    """
     out: list[str] = []
     # the analysis with the best proven margin (a redesign need not improve it)
     best = max(analyses, key=lambda a: a.margin_lower)
     lo, hi = best.margin_lower, best.margin_upper
     which = (f" ({best.label}, the best of {len(analyses)} analyses)"
-             if len(analyses) > 1 else "")
+             if len(analyses) > 1 else f" ({name})" if name else "")
     stop = (f"; {lo:.3g} is where the proof of the goal {best.margin_goal:g} stopped, "
             "not the design's margin" if best.lower_bound_is_goal_limited else "")
     wc = best.worst_case
