@@ -18,7 +18,10 @@ def bundled_text() -> str:
 
 
 def with_synthesis(tmp_path, extra: str):
-    text = bundled_text().replace("[synthesis]", "[synthesis]\n" + extra, 1)
+    # the bundled study's own engine line (workers = 2) replaced by ``extra``
+    text = "\n".join(line for line in bundled_text().splitlines()
+                     if not line.startswith("workers ="))
+    text = text.replace("[synthesis]", "[synthesis]\n" + extra, 1)
     path = tmp_path / "study.toml"
     path.write_text(text)
     return path
