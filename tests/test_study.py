@@ -721,7 +721,7 @@ def test_widened_box_runs_the_worst_case_loop_end_to_end(tmp_path):
     write_report(result, tmp_path / "rep")
     html = (tmp_path / "rep" / "report.html").read_text()
     assert "<img src='mu_lower.png'" in html and (tmp_path / "rep" / "mu_lower.png").exists()
-    peaks = [f"{float(a.mu.lower.max()):.3g}" for a in (wide, steps[2].analysis)]
+    peaks = [f"{float(a.mu.lower[a.mu.omega > 0].max()):.3g}" for a in (wide, steps[2].analysis)]
     assert f"the peak goes from {peaks[0]} to {peaks[1]}" in html
 
 

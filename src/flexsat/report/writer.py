@@ -253,7 +253,8 @@ def _figures(result: StudyResult, folder: Path) -> list[tuple[str, str]]:
             after = [s.analysis for s in steps[first + 1:]
                      if s.analysis.design != before.design]
             if after:
-                peak = [float(a.mu.lower.max()) if a.mu.lower.size else 0.0
+                # the peaks the figure marks (positive frequencies)
+                peak = [float(np.max(a.mu.lower[a.mu.omega > 0], initial=0.0))
                         for a in (before, after[-1])]
                 save(figures.mu_lower_figure(before, after, "mu lower bound, worst-case "
                                              "loop (Fig. 10)"), "mu_lower.png",
