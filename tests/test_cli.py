@@ -144,3 +144,17 @@ def test_a_refused_option_prints_one_error(tmp_path):
     res = runner.invoke(app, ["montecarlo", str(study), "--samples", "0"])
     assert res.exit_code == 2
     assert res.output.count("error:") == 1 and "Exit" not in res.output, res.output
+
+
+def test_demo_runs_its_starts_serially_without_dask(monkeypatch):
+    # the bundled study asks for a 2-process cluster; without the parallel extra the demo
+    # still runs (serial starts: the same designs), where a user's own workers would fail
+    import sys
+
+    from flexsat.cli import _demo_config
+
+    config, _ = _demo_config()
+    assert config.synthesis.workers == 2 and config.robustness.widen_box
+    monkeypatch.setitem(sys.modules, "distributed", None)  # import/find_spec now fail
+    config, _ = _demo_config()
+    assert config.synthesis.workers is None and config.synthesis.starts == 2

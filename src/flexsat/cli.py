@@ -304,14 +304,36 @@ def demo(
     scheduler: Annotated[str | None, typer.Option(help=_SCHEDULER_HELP)] = None,
 ) -> None:
     """Run the paper's design study on the embedded spacecraft A (bundled study file)."""
+    config, base = _demo_config()
+    config = _with_engine(config, workers, scheduler)
+    _run_study(config, base, out, quiet)
+
+
+def _demo_config():
+    """Load the bundled study; its 2-process cluster only where dask.distributed is.
+
+    The bundled file asks ``[synthesis] workers = 2``; without the ``parallel`` extra the
+    starts run serially instead (the same designs, bit for bit), and a note says so. A
+    user's own ``workers`` (study file or ``--workers``) still fails clearly without it.
+    """
     from importlib import resources
+    from importlib.util import find_spec
 
     from flexsat.aocs.study_config import load_study
 
     with resources.as_file(resources.files("flexsat.data") / "study_a.toml") as path:
         config, base = load_study(path)
-    config = _with_engine(config, workers, scheduler)
-    _run_study(config, base, out, quiet)
+    try:
+        missing = find_spec("distributed") is None
+    except (ImportError, ValueError):
+        missing = True
+    if config.synthesis.workers not in (None, 1) and missing:
+        err_console.print("[yellow]note:[/] dask.distributed is not installed (pip install "
+                          "'flexsat[parallel]'): the demo's starts run serially (the same "
+                          "designs, about 20 s slower)")
+        config = config.model_copy(update={"synthesis": config.synthesis.model_copy(
+            update={"workers": None})})
+    return config, base
 
 
 def _parse_modes(modes: str | None) -> int | float | None:
