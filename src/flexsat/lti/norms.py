@@ -39,98 +39,84 @@ __all__ = ["HinfNorm", "hinfnorm", "hinfnorm_matrices", "sigma_max", "modal_form
 _EPS = np.finfo(float).eps
 
 
-def _eigvalsh_gufunc():
-    """Return numpy's batched Hermitian eigenvalue kernel, without its wrapper (same results).
+def _public_kernels() -> tuple:
+    """Return numpy's public kernels, the reference and fallback of `_private_kernels`.
 
-    ``numpy.linalg.eigvalsh`` checks and converts its argument before calling this
-    kernel (LAPACK ``heevd`` per matrix), a fixed cost of a few microseconds per call on
-    the hot path of `hinfnorm_matrices`, whose Gram matrices are complex, finite and
-    Hermitian by construction. Falls back to the public function if numpy moves it.
+    ``eigvalsh``, ``solve`` (complex, real), ``svd`` and the singular values of a real
+    matrix.
     """
-    try:
-        from numpy.linalg import _umath_linalg
-    except ImportError:  # pragma: no cover - another numpy layout
-        return np.linalg.eigvalsh
-    kernel = getattr(_umath_linalg, "eigvalsh_lo", None)
-    if kernel is None:  # pragma: no cover
-        return np.linalg.eigvalsh
+
+    def svdvals_real(a: np.ndarray) -> np.ndarray:
+        return np.linalg.svd(a, compute_uv=False)
+
+    return np.linalg.eigvalsh, np.linalg.solve, np.linalg.solve, np.linalg.svd, svdvals_real
+
+
+def _private_kernels() -> tuple:
+    """Return the kernels of `_public_kernels`, called without numpy's wrappers.
+
+    ``numpy.linalg`` checks and converts its arguments before calling these gufuncs
+    (LAPACK ``heevd``, ``gesv``, ``gesdd`` per matrix), a fixed cost of a few microseconds
+    per call on the hot path of `hinfnorm_matrices`, whose matrices are finite and of the
+    right type by construction; the callers check the outputs are finite (a failure the
+    wrappers would raise) where a failure is possible. Raises ImportError or
+    AttributeError if numpy moves them.
+    """
+    from numpy.linalg import _umath_linalg as um
+
+    eig, solve, svd_f, svd_n = um.eigvalsh_lo, um.solve, um.svd_f, um.svd
 
     def eigvalsh(gram: np.ndarray) -> np.ndarray:
-        return kernel(gram, signature="D->d")
+        return eig(gram, signature="D->d")
 
-    return eigvalsh
-
-
-_eigvalsh = _eigvalsh_gufunc()
-
-
-def _complex_kernels():
-    """Return numpy's ``solve`` (complex and real) and ``svd`` kernels, without wrappers.
-
-    Same results as ``numpy.linalg.solve``, ``numpy.linalg.svd`` (full) and the singular
-    values of ``numpy.linalg.norm(x, 2)``; the callers check the outputs are finite (a
-    failure the wrappers would raise) where a failure is possible.
-    """
-    try:
-        from numpy.linalg import _umath_linalg as um
-
-        solve, svd_f, svd_n = um.solve, um.svd_f, um.svd
-    except (ImportError, AttributeError):  # pragma: no cover - another numpy layout
-        return (np.linalg.solve, np.linalg.solve, np.linalg.svd,
-                lambda a: np.linalg.svd(a, compute_uv=False))
-
-    def _solve(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    def solve_complex(a: np.ndarray, b: np.ndarray) -> np.ndarray:
         return solve(a, b, signature="DD->D")
 
-    def _solve_real(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    def solve_real(a: np.ndarray, b: np.ndarray) -> np.ndarray:
         return solve(a, b, signature="dd->d")
 
-    def _svd(a: np.ndarray):
+    def svd(a: np.ndarray):
         return svd_f(a, signature="D->DdD")
 
-    def _svdvals_real(a: np.ndarray) -> np.ndarray:
+    def svdvals_real(a: np.ndarray) -> np.ndarray:
         return svd_n(a, signature="d->d")
 
-    return _solve, _solve_real, _svd, _svdvals_real
+    return eigvalsh, solve_complex, solve_real, svd, svdvals_real
 
 
-_solve, _solve_real, _svd, _svdvals_real = _complex_kernels()
-
-
-def _kernels_agree() -> bool:
-    """Check numpy's private kernels once against the public functions, on small inputs.
+def _kernels_agree(private: tuple, public: tuple) -> bool:
+    """Check the private kernels once against the public functions, on small inputs.
 
     ``numpy.linalg._umath_linalg`` is not public API: a numpy release may rename or
-    change it without notice. Any exception or difference here selects the public
-    functions for the whole session (slower, same results).
+    change it without notice. Any difference selects the public functions for the whole
+    session (slower, same results).
     """
     rng = np.random.default_rng(0)
     a = rng.standard_normal((3, 3)) + 1j * rng.standard_normal((3, 3))
     b = rng.standard_normal((3, 2)) + 1j * rng.standard_normal((3, 2))
     h = a @ a.conj().T
     ar, br = a.real.copy(), b.real.copy()
+    args = ((h[None],), (a, b), (ar, br), (a,), (ar,))
+    with np.errstate(all="ignore"):
+        for mine, ref, arg in zip(private, public, args, strict=True):
+            got, want = mine(*arg), ref(*arg)
+            pairs = zip(got, want, strict=True) if isinstance(want, tuple) else [(got, want)]
+            if not all(np.array_equal(x, y) for x, y in pairs):
+                return False
+    return True
+
+
+def _kernels() -> tuple:
+    """Return the private kernels where they run and agree with numpy's, else the public."""
+    public = _public_kernels()
     try:
-        with np.errstate(all="ignore"):
-            u, sv, vh = _svd(a)
-            pu, ps, pvh = np.linalg.svd(a)
-            return bool(np.array_equal(_eigvalsh(h[None])[0], np.linalg.eigvalsh(h))
-                        and np.array_equal(_solve(a, b), np.linalg.solve(a, b))
-                        and np.array_equal(_solve_real(ar, br), np.linalg.solve(ar, br))
-                        and np.array_equal(sv, ps) and np.array_equal(u, pu)
-                        and np.array_equal(vh, pvh)
-                        and np.array_equal(_svdvals_real(ar),
-                                           np.linalg.svd(ar, compute_uv=False)))
+        private = _private_kernels()
+        return private if _kernels_agree(private, public) else public
     except Exception:  # pragma: no cover - another numpy layout
-        return False
+        return public
 
 
-if not _kernels_agree():  # pragma: no cover - another numpy layout
-    _eigvalsh = np.linalg.eigvalsh
-    _solve = _solve_real = np.linalg.solve
-    _svd = np.linalg.svd
-
-    def _svdvals_real(a: np.ndarray) -> np.ndarray:
-        return np.linalg.svd(a, compute_uv=False)
+_eigvalsh, _solve, _solve_real, _svd, _svdvals_real = _kernels()
 # 0, 1, ..., 16: the grid of one round of `_local_max` (as numpy.linspace builds it)
 _STEPS17 = np.arange(17.0)
 _STEPS17.flags.writeable = False
