@@ -374,6 +374,18 @@ def check_design(name: str, role: str, method: str, order: int | None,
                         note=note, success=stable, message=message)
 
 
+def synthesis_engine(synthesis):
+    """Return the Dask engine context of the ``[synthesis]`` settings for its syntheses.
+
+    :func:`flexsat.tuning._parallel.engine` of ``workers`` / ``scheduler``; one start
+    needs no cluster (``workers`` ignored then). The study opens it once for all its
+    syntheses; :func:`structured_design` opens its own when given no client.
+    """
+    from flexsat.tuning._parallel import engine
+
+    return engine(synthesis.workers if synthesis.starts > 1 else None, synthesis.scheduler)
+
+
 @blas_threads()
 def structured_design(name: str, role: str, problems: list[StandardProblem],
                       specs: list[AxisSpec], templates: list[RolloffTemplate] | None,
@@ -408,14 +420,11 @@ def structured_design(name: str, role: str, problems: list[StandardProblem],
         The checked design.
     """
     from flexsat import hinfstruct
-    from flexsat.tuning._parallel import engine
 
     t0 = time.perf_counter()
     with contextlib.ExitStack() as stack:
         if client is None:
-            # one start needs no cluster
-            workers = synthesis.workers if synthesis.starts > 1 else None
-            client = stack.enter_context(engine(workers, synthesis.scheduler))
+            client = stack.enter_context(synthesis_engine(synthesis))
         res = hinfstruct([p.plant for p in problems], tunable, nmeas=6, ncon=3,
                          channels=[p.channels for p in problems], starts=synthesis.starts,
                          seed=synthesis.seed, maxit=synthesis.max_iterations,

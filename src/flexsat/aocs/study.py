@@ -41,6 +41,7 @@ from flexsat.aocs.design import (
     rolloff_problem_of,
     rolloff_templates,
     structured_design,
+    synthesis_engine,
 )
 from flexsat.aocs.problems import axis_inertias, disturbance_rejection_problem
 from flexsat.aocs.results import DesignResult, StudyResult
@@ -48,7 +49,6 @@ from flexsat.aocs.study_config import DesignSpec, StudyConfig
 from flexsat.aocs.weights import AxisSpec
 from flexsat.lti._threads import blas_threads
 from flexsat.spacecraft.description import Spacecraft
-from flexsat.tuning._parallel import engine
 
 __all__ = [
     "run_study",
@@ -164,7 +164,7 @@ def run_study(config: StudyConfig, base: Path | None = None,
     designs = result.designs
     syn = config.synthesis
 
-    with engine(syn.workers if syn.starts > 1 else None, syn.scheduler) as client:
+    with synthesis_engine(syn) as client:
         final = _designs(config, result, model, inertias, avionics, timed, client)
         result.final = final.name
         if config.robustness.enabled and sc.uncertainty and final.controller is not None:

@@ -275,16 +275,8 @@ def map_ordered(fun: Callable[..., Any], tasks: Sequence[tuple], *, workers: int
     check_parallel(workers, client, scheduler)
     if client is None and scheduler is None and (workers is None or workers == 1):
         return [fun(*t) for t in tasks]
-    if client is None and scheduler is None and _bootstrapping():
-        raise RuntimeError(
-            "workers= was used while a worker process was starting: the script that "
-            "calls it is re-imported by each spawned worker; put the call under "
-            "`if __name__ == '__main__':`")
     with ExitStack() as stack:
-        if client is None:
-            if scheduler is not None:
-                client = stack.enter_context(_connect(scheduler))
-            else:
-                client = stack.enter_context(embedded_cluster(int(workers)))
+        if client is None:  # this call's own engine (a cluster, or the scheduler's)
+            client = stack.enter_context(engine(workers, scheduler))
         futures = [client.submit(fun, *t, pure=False) for t in tasks]
         return client.gather(futures)
