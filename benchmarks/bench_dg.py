@@ -119,25 +119,32 @@ def summarise(best, final, ref, budgets=BUDGETS):
     return out
 
 
-def spacecraft_cases(maxiter: int = 3000, tol: float = 1e-3, names=None) -> dict:
-    """The 152-channel cases: trace of one cold solve each."""
+def _per_case(fun, names=None) -> dict:
+    """``{name: fun(name, matrix, blocks)}`` over the saved 152-channel cases, one BLAS
+    thread (``{"skipped": ...}`` when the data file is absent)."""
     from flexsat.robust._blas import blas_threads
 
     loaded = load_cases()
     if loaded is None:
         return {"skipped": f"{DATA} absent"}
     mats, blocks = loaded
-    out = {}
     with blas_threads(1):
-        for name in names or CASES:
-            res, best, wall = solve_traced(mats[name], blocks, tol=tol, maxiter=maxiter)
-            row = summarise(best, res.upper, REFERENCE.get(name))
-            row.update(omega=CASES[name], time_s=round(wall, 2),
-                       ms_per_evaluation=round(1e3 * wall / max(1, row["nfev"]), 2),
-                       exhausted=bool(res.info["budget_exhausted"]),
-                       stages=int(res.info["stages"]))
-            out[name] = row
-    return out
+        return {name: fun(name, mats[name], blocks) for name in names or CASES}
+
+
+def spacecraft_cases(maxiter: int = 3000, tol: float = 1e-3, names=None) -> dict:
+    """The 152-channel cases: trace of one cold solve each."""
+
+    def trace(name, m, blocks) -> dict:
+        res, best, wall = solve_traced(m, blocks, tol=tol, maxiter=maxiter)
+        row = summarise(best, res.upper, REFERENCE.get(name))
+        row.update(omega=CASES[name], time_s=round(wall, 2),
+                   ms_per_evaluation=round(1e3 * wall / max(1, row["nfev"]), 2),
+                   exhausted=bool(res.info["budget_exhausted"]),
+                   stages=int(res.info["stages"]))
+        return row
+
+    return _per_case(trace, names)
 
 
 def eval_cost(reps: int = 40, rounds: int = 3) -> dict:
@@ -149,36 +156,29 @@ def eval_cost(reps: int = 40, rounds: int = 3) -> dict:
     which rounding alone changes: see the module docstring), best of ``rounds``.
     """
     from flexsat.robust import _upper
-    from flexsat.robust._blas import blas_threads
     from flexsat.robust._structure import parse_blocks
 
-    loaded = load_cases()
-    if loaded is None:
-        return {"skipped": f"{DATA} absent"}
-    mats, blocks = loaded
-    out = {}
-    with blas_threads(1):
-        for name in CASES:
-            m = mats[name]
-            st = parse_blocks(blocks, m.shape)
-            lay = _upper._layout(st)
-            prob = _upper._Problem(m / np.max(np.abs(m)), st, lay)
-            x = prob.osborne()
-            lam = prob.lam_max(x)
-            prob.gscale = float(np.sqrt(lam))
-            t = 1e-3 * lam
-            row = {"nparam": int(lay.nparam)}
-            for label, single in (("double", False), ("single", True)):
-                prob.single = single
-                best = np.inf
-                for _ in range(rounds):
-                    t0 = time.perf_counter()
-                    for _ in range(reps):
-                        prob.fun(x, t)
-                    best = min(best, (time.perf_counter() - t0) / reps)
-                row[f"ms_{label}"] = round(1e3 * best, 3)
-            out[name] = row
-    return out
+    def cost(name, m, blocks) -> dict:
+        st = parse_blocks(blocks, m.shape)
+        lay = _upper._layout(st)
+        prob = _upper._Problem(m / np.max(np.abs(m)), st, lay)
+        x = prob.osborne()
+        lam = prob.lam_max(x)
+        prob.gscale = float(np.sqrt(lam))
+        t = 1e-3 * lam
+        row = {"nparam": int(lay.nparam)}
+        for label, single in (("double", False), ("single", True)):
+            prob.single = single
+            best = np.inf
+            for _ in range(rounds):
+                t0 = time.perf_counter()
+                for _ in range(reps):
+                    prob.fun(x, t)
+                best = min(best, (time.perf_counter() - t0) / reps)
+            row[f"ms_{label}"] = round(1e3 * best, 3)
+        return row
+
+    return _per_case(cost)
 
 
 def case_168() -> dict:
