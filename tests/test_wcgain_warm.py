@@ -42,3 +42,24 @@ def test_neighbour_warm_start_same_decision_and_sampling(system, monkeypatch):
         assert gam <= warm.upper * (1 + 1e-9)
         worst = max(worst, gam)
     assert worst <= warm.lower * (1 + 1e-6)  # and the verified lower bound is the worst
+
+
+def test_sweep_skips_certified_points_same_bounds(system, monkeypatch):
+    # the initial grid evaluated in increasing frequency, each point certified at once
+    # and points inside a certified interval skipped, against the previous order (every
+    # grid point evaluated before any certificate): the same verified lower bound and
+    # certified level (the level is (1 + gap) lower unless a point raises it), fewer
+    # frequencies, and every frequency evaluated certified or covered
+    swept = flexsat.wcgain(system, seed=3)
+    monkeypatch.setattr(wg, "_SWEEP", False)
+    whole = flexsat.wcgain(system, seed=3)
+    assert swept.certified and whole.certified
+    assert swept.lower == pytest.approx(whole.lower, rel=1e-9)
+    assert swept.upper == pytest.approx(whole.upper, rel=1e-9)
+    # (here 5 frequencies instead of 66)
+    assert swept.info["n_frequencies"] < whole.info["n_frequencies"] / 2
+    pts = swept.info["points"]
+    assert set(pts) == {w for w in swept.curves.omega if w > 0}
+    assert all(p["path"] in ("split", "full", "branched") and p["time_s"] >= 0
+               for p in pts.values())
+    assert not swept.info["uncovered"]  # the certified intervals cover [0, inf)

@@ -104,7 +104,11 @@ class WcgainResult:
     message : str
         Summary in words.
     info : dict
-        Solver details; ``verified_gain`` is the norm recomputed on the substituted system.
+        Solver details; ``verified_gain`` is the norm recomputed on the substituted system;
+        ``points`` gives, per frequency evaluated, its time (s), how its level was proven
+        (``"split"``: scalings of the structure with the repeated blocks split,
+        ``"full"``: of the structure itself, ``"branched"``: sub-boxes) and its bound;
+        ``intervals`` the interval certified from each (where the time goes, and why).
     """
 
     lower: float
@@ -268,6 +272,9 @@ _ROUGH_ITERS = 15
 # or, as before, with a rough cold solve then from the previous full solve (False; kept
 # for the tests that compare the two)
 _NEIGHBOUR_WARM = True
+# the initial grid evaluated point by point, skipping points already certified (True),
+# or evaluated whole before any certification (False, as before)
+_SWEEP = True
 # relative shifts ``alpha I`` tried on the normalised D scaling of a certificate
 _SHIFTS = (0.0, 1e-4, 1e-2, 0.1, 0.3)
 
@@ -602,6 +609,17 @@ def _wcgain(perf: _Perf, names, source, omega, tol, gap, seed, restarts, npts, m
         return r, bw
 
     def evaluate_point(w: float, mw: np.ndarray) -> None:
+        t_point = _time.perf_counter()
+        try:
+            _evaluate_point(w, mw)
+        finally:
+            points[w] = {"time_s": _time.perf_counter() - t_point,
+                         "path": ("branched" if w in branched else
+                                  "split" if len(evals.get(w, ())) and
+                                  evals[w][0][0] is splits.get(w) else "full"),
+                         "bound": float(evals[w][0][1]) if evals.get(w) else float("nan")}
+
+    def _evaluate_point(w: float, mw: np.ndarray) -> None:
         b = level["beta"]
         cands = []
         if split_blocks is not None:
@@ -639,6 +657,7 @@ def _wcgain(perf: _Perf, names, source, omega, tol, gap, seed, restarts, npts, m
         evals[w] = sorted(cands, key=lambda c: c[1])
 
     branched: dict[float, list[Box]] = {}  # w -> sub-boxes of the branch and bound
+    points: dict[float, dict] = {}  # w -> time, path and bound of its evaluation
 
     def branch_point(w: float, mw: np.ndarray, r0, b: float) -> list[Box] | None:
         """Sub-boxes proving ``b`` at ``w``; ``[]`` when ``branch`` of them do not.
@@ -715,7 +734,17 @@ def _wcgain(perf: _Perf, names, source, omega, tol, gap, seed, restarts, npts, m
     def covered(w: float) -> bool:
         return any(lo < w < hi for lo, hi, _ in intervals.values())
 
-    evaluate(grid)
+    # the initial grid in increasing frequency, each point certified as it is evaluated:
+    # a point inside an interval already certified is skipped (its neighbour's scalings
+    # prove it; many grid points are pole frequencies close together)
+    if not _SWEEP:
+        evaluate(grid)
+    for w in grid if _SWEEP else ():
+        if covered(float(w)):
+            continue
+        evaluate([w])
+        if float(w) in evals and not unbounded[0]:
+            certify(float(w))
     rounds = 0
     n0 = len(evals)
     while not unbounded[0]:
@@ -793,7 +822,8 @@ def _wcgain(perf: _Perf, names, source, omega, tol, gap, seed, restarts, npts, m
         nominal=float(nominal), curves=GainCurve(ws, ups, lower_curve),
         certified=bool(certified), certified_intervals=[tuple(x) for x in merged],
         message="; ".join(msg),
-        info={"n_frequencies": len(evals), "rounds": rounds, "verified_gain": verified,
+        info={"n_frequencies": len(evals), "rounds": rounds, "points": points,
+              "intervals": {w: v[:2] for w, v in intervals.items()}, "verified_gain": verified,
               "branched": {w: len(v) for w, v in branched.items()},
               "uncovered": gaps, "time_lower_s": t_low - t0, "time_upper_s": t_up - t_low,
               "time_s": _time.perf_counter() - t0})
