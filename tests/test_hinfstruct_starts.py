@@ -157,3 +157,22 @@ def test_embedded_cluster_does_not_wait_for_a_running_task_on_error():
             time.sleep(0.5)
             raise KeyboardInterrupt
     assert time.perf_counter() - t0 < 150
+
+
+def test_unguarded_script_fails_clearly_in_the_spawned_worker(tmp_path):
+    # a script that asks for workers=2 at module level (no `if __name__ == "__main__":`)
+    # is re-imported by the spawned worker process (multiprocessing's spawn method): there
+    # the call must fail at once with the explanation, not start a cluster of its own
+    # (recursively); the script itself still gets its results from the in-process worker
+    import subprocess
+    import sys
+
+    pytest.importorskip("distributed")
+    script = tmp_path / "unguarded.py"
+    script.write_text(
+        "from flexsat.tuning._parallel import map_ordered\n"
+        "print('result', map_ordered(divmod, [(k, 3) for k in range(4)], workers=2))\n")
+    proc = subprocess.run([sys.executable, str(script)], capture_output=True, text=True,
+                          timeout=300, cwd=tmp_path)
+    assert "put the call under `if __name__ == '__main__':`" in proc.stderr
+    assert "result [(0, 0), (0, 1), (0, 2), (1, 0)]" in proc.stdout
