@@ -20,6 +20,22 @@ benchmark side by side with the previous code on a loaded machine (probe 2.7-3.1
 scalings' optimum sits at 0.94-0.96 of the level at most frequencies from 4 to 300 rad/s
 (converged at 40 rad/s: 0.938), so each certificate needs a nearly converged solve;
 a looser level (``gap=0.045``, ratio 1.045) gave 467 s.
+
+Session 25 (same design, shared machine, one process, A/B): 178.9 s with every grid point
+evaluated before any certificate (191 frequencies, 4 branched), 167.6 s with the grid
+swept in increasing frequency and points inside an interval already certified skipped
+(114 frequencies, 2 branched), the same bounds [2.31728, 2.38680]. Per frequency
+(``info["points"]``): 90-105 points proven by the split scalings cost 22-27 s in all, the
+13-23 that need the full structure (12-13 rad/s and 72-108 rad/s) 26-54 s, the 2-4
+branched ones (78-85 rad/s) 43-61 s, 80.43 rad/s alone 37-41 s (4 sub-boxes, each
+full solve of a sub-box ~4 s at 800 quasi-Newton iterations); the lower bound 17 s.
+Tried and not kept (single runs; the per-point costs are chaotic, one warm start can
+turn a 2 s point into 137 s): decision solves that stop 60 iterations after proving the
+level and give up when the recent progress, continued linearly, cannot reach it (162 s;
+with giving up allowed in the sub-box solves as well, the branch and bound failed at
+80.43 rad/s and the level rose to 4.0); skipping the split solve next to a point that
+needed the full structure (315 s: one point took 137 s); starting a point next to a
+branched one from its partition (459 s: the branching spread over the whole band).
 """
 
 from __future__ import annotations
