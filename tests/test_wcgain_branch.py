@@ -1,8 +1,9 @@
 """Branch and bound of ``flexsat.wcgain``'s upper bound (robust._branch).
 
 Checked against the closed-form worst case of a Chebyshev polynomial in a repeated real
-parameter (where the D,G scalings of the whole box are conservative), dense sampling of
-the box, the un-branched bound, and the substituted system for the recentred LFR.
+parameter (where the D,G scalings of the whole box, warm started, are conservative),
+dense sampling of the box, the un-branched bound, and the substituted system for the
+recentred LFR.
 """
 
 from __future__ import annotations
@@ -12,6 +13,7 @@ import numpy as np
 import pytest
 
 import flexsat
+import flexsat.robust.wcgain as wcgain_module
 from flexsat.robust._branch import recentred_matrices
 from flexsat.robust.wcgain import _Perf
 from flexsat.uncertain import ureal
@@ -53,19 +55,27 @@ def test_recentred_lfr_is_the_sub_box():
         np.testing.assert_allclose(got, want, rtol=0, atol=1e-14)
 
 
-def test_branch_and_bound_chebyshev_closed_form_and_sampling():
+def test_branch_and_bound_chebyshev_closed_form_and_sampling(monkeypatch):
     # g = T5(d1) (1 + 0.2 d2) / (s^2 + 0.2 s + 1): |T5| <= 1 on [-1, 1] (= 1 at d1 =
     # +-cos(k pi / 5)), so the worst gain is 1.2 ||h||_inf exactly; the whole-box scalings
     # of the repeated d1 (T5 complexified reaches 16 |d|^5 + 20 |d|^3 + 5 |d|) are
-    # conservative there (T3 was used until the D,G solver's sinh G parametrisation, T4
-    # until its retempering at a tenth of the bound: each whole-box bound then came within
-    # the 3 % gap of the exact gain, no branching needed)
+    # conservative there when each full-structure solve starts from the previous one's
+    # scalings (T3 was used until the D,G solver's sinh G parametrisation, T4 until its
+    # retempering at a tenth of the bound: each whole-box bound then came within the 3 %
+    # gap of the exact gain, no branching needed). Since the full-structure solves start
+    # cold (wcgain._FULL_WARM False) the whole box proves the 3 % level for T5 as well;
+    # the branch and bound is checked on the warm path, where it is needed
     s = control.tf("s")
     d1 = ureal("d1", 0.0, range=(-1.0, 1.0))
     d2 = ureal("d2", 0.0, range=(-1.0, 1.0))
     h = 1 / (s ** 2 + 0.2 * s + 1)
     g = (16 * d1 ** 5 - 20 * d1 ** 3 + 5 * d1) * h * (1 + 0.2 * d2)
     exact = 1.2 * peak_gain(1.0, 0.2)
+    cold = flexsat.wcgain(g, branch=8)
+    assert cold.certified and not cold.info["branched"]
+    assert cold.lower == pytest.approx(exact, rel=1e-6)
+    assert exact <= cold.upper <= 1.05 * exact
+    monkeypatch.setattr(wcgain_module, "_FULL_WARM", True)
     plain = flexsat.wcgain(g)
     branched = flexsat.wcgain(g, branch=8)
     assert plain.certified and branched.certified

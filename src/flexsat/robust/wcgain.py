@@ -272,6 +272,13 @@ _ROUGH_ITERS = 15
 # or, as before, with a rough cold solve then from the previous full solve (False; kept
 # for the tests that compare the two)
 _NEIGHBOUR_WARM = True
+# full-structure solves start cold (False) or from the previous full solve (True, as
+# before): on spacecraft A's challenging loop the previous solve's scalings, nearly
+# singular in one direction of a repeated block (an optimum at infinity), left the warm
+# solves at 72-98 rad/s 2-6 s long and unable to prove the level at 78-85 rad/s
+# (mu 1.2-1.7 after 800 iterations: 4 branched frequencies, 80.43 rad/s alone 37-41 s),
+# where a cold solve proves it in 1-4 s (mu 0.945-0.98 at 10 frequencies there)
+_FULL_WARM = False
 # the initial grid evaluated point by point, skipping points already certified (True),
 # or evaluated whole before any certification (False, as before)
 _SWEEP = True
@@ -629,7 +636,8 @@ def _wcgain(perf: _Perf, names, source, omega, tol, gap, seed, restarts, npts, m
                 cands.append((r, bw))
         if not cands or cands[0][1] > b:
             r = mussv(_scaled(mw, nd, b), perf.blocks, tol=tol, maxiter=maxiter,
-                      lower=False, warm=prev["full"], atol=0.95, threads=None)
+                      lower=False, warm=prev["full"] if _FULL_WARM else None, atol=0.95,
+                      threads=None)
             bw = _beta_of(mw, nd, r.D, r.G) if r.upper <= 1.0 else None
             leaves = (branch_point(w, mw, r, b) if (bw is None or bw > b) and branch > 0
                       else [])
