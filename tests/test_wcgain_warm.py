@@ -63,3 +63,29 @@ def test_sweep_skips_certified_points_same_bounds(system, monkeypatch):
     assert all(p["path"] in ("split", "full", "branched") and p["time_s"] >= 0
                for p in pts.values())
     assert not swept.info["uncovered"]  # the certified intervals cover [0, inf)
+
+
+def test_split_skipped_where_it_failed_nearby_same_bounds(monkeypatch):
+    # a point skips the split-structure solve when the one last tried within 10 % in
+    # frequency did not prove the level: on T5(d1) (1 + 0.2 d2) / (s^2 + 0.2 s + 1) (the
+    # repeated d1's split scalars are conservative: every point needs the full
+    # structure) fewer split solves, the same certified bounds as trying it everywhere
+    # and the closed-form worst case 1.2 ||h||_inf as the lower bound
+    import control
+
+    from flexsat.uncertain import ureal
+    from test_wcgain_branch import peak_gain
+
+    s = control.tf("s")
+    d1 = ureal("d1", 0.0, range=(-1.0, 1.0))
+    d2 = ureal("d2", 0.0, range=(-1.0, 1.0))
+    g = (16 * d1 ** 5 - 20 * d1 ** 3 + 5 * d1) / (s ** 2 + 0.2 * s + 1) * (1 + 0.2 * d2)
+    skip = flexsat.wcgain(g)
+    monkeypatch.setattr(wg, "_SKIP_SPLIT", False)
+    every = flexsat.wcgain(g)
+    assert skip.certified and every.certified
+    assert all(p["path"] == "full" for p in every.info["points"].values())
+    assert skip.info["split_solves"] < every.info["split_solves"]
+    assert skip.lower == pytest.approx(every.lower, rel=1e-9)
+    assert skip.lower == pytest.approx(1.2 * peak_gain(1.0, 0.2), rel=1e-6)
+    assert skip.upper == pytest.approx(every.upper, rel=1e-9)

@@ -108,7 +108,8 @@ class WcgainResult:
         ``points`` gives, per frequency evaluated, its time (s), how its level was proven
         (``"split"``: scalings of the structure with the repeated blocks split,
         ``"full"``: of the structure itself, ``"branched"``: sub-boxes) and its bound;
-        ``intervals`` the interval certified from each (where the time goes, and why).
+        ``intervals`` the interval certified from each (where the time goes, and why);
+        ``split_solves`` the number of split-structure solves tried.
     """
 
     lower: float
@@ -241,9 +242,9 @@ class _Perf:
         sys = self.closed(delta)
         if sys is None:
             return np.inf, np.inf, None
-        if sys.nstates and np.max(np.linalg.eigvals(sys.A).real) >= 0:
-            return np.inf, np.nan, None
         hn = hinfnorm(sys, tol=tol)
+        if not hn.stable:  # (its own eigenvalues: no second decomposition of A here)
+            return np.inf, np.nan, None
         wp = float(hn.omega)
         if not hn.u:
             return float(hn.gamma), wp, np.zeros(len(self.sizes))
@@ -279,6 +280,12 @@ _NEIGHBOUR_WARM = True
 # (mu 1.2-1.7 after 800 iterations: 4 branched frequencies, 80.43 rad/s alone 37-41 s),
 # where a cold solve proves it in 1-4 s (mu 0.945-0.98 at 10 frequencies there)
 _FULL_WARM = False
+# a point skips the split solve when the split solve last tried near it (within _NEAR
+# in log frequency) did not prove the level (True), or tries it first everywhere (False,
+# as before): where the repeated blocks need their full scalings, each split solve
+# runs to convergence for nothing (spacecraft A: 72-105 rad/s)
+_SKIP_SPLIT = True
+_NEAR = 0.1
 # the initial grid evaluated point by point, skipping points already certified (True),
 # or evaluated whole before any certification (False, as before)
 _SWEEP = True
@@ -626,12 +633,20 @@ def _wcgain(perf: _Perf, names, source, omega, tol, gap, seed, restarts, npts, m
                                   evals[w][0][0] is splits.get(w) else "full"),
                          "bound": float(evals[w][0][1]) if evals.get(w) else float("nan")}
 
+    def split_hopeless(w: float) -> bool:
+        """Whether the split solve last tried near ``w`` (within ``_NEAR`` in log) failed."""
+        if not _SKIP_SPLIT or w <= 0:
+            return False
+        near = [w2 for w2 in split_proved if w2 > 0 and abs(np.log(w2 / w)) < _NEAR]
+        return bool(near) and not split_proved[min(near, key=lambda w2: abs(np.log(w2 / w)))]
+
     def _evaluate_point(w: float, mw: np.ndarray) -> None:
         b = level["beta"]
         cands = []
-        if split_blocks is not None:
+        if split_blocks is not None and not split_hopeless(w):
             r, bw = split_solve(w, mw, b)
             splits[w] = r
+            split_proved[w] = bw is not None and bw <= b
             if bw is not None:
                 cands.append((r, bw))
         if not cands or cands[0][1] > b:
@@ -666,6 +681,7 @@ def _wcgain(perf: _Perf, names, source, omega, tol, gap, seed, restarts, npts, m
 
     branched: dict[float, list[Box]] = {}  # w -> sub-boxes of the branch and bound
     points: dict[float, dict] = {}  # w -> time, path and bound of its evaluation
+    split_proved: dict[float, bool] = {}  # w -> whether its split solve proved the level
 
     def branch_point(w: float, mw: np.ndarray, r0, b: float) -> list[Box] | None:
         """Sub-boxes proving ``b`` at ``w``; ``[]`` when ``branch`` of them do not.
@@ -831,6 +847,7 @@ def _wcgain(perf: _Perf, names, source, omega, tol, gap, seed, restarts, npts, m
         certified=bool(certified), certified_intervals=[tuple(x) for x in merged],
         message="; ".join(msg),
         info={"n_frequencies": len(evals), "rounds": rounds, "points": points,
+              "split_solves": len(split_proved),
               "intervals": {w: v[:2] for w, v in intervals.items()}, "verified_gain": verified,
               "branched": {w: len(v) for w, v in branched.items()},
               "uncovered": gaps, "time_lower_s": t_low - t0, "time_upper_s": t_up - t_low,
