@@ -63,8 +63,9 @@ def test_branch_and_bound_chebyshev_closed_form_and_sampling(monkeypatch):
     # scalings (T3 was used until the D,G solver's sinh G parametrisation, T4 until its
     # retempering at a tenth of the bound: each whole-box bound then came within the 3 %
     # gap of the exact gain, no branching needed). Since the full-structure solves start
-    # cold (wcgain._FULL_WARM False) the whole box proves the 3 % level for T5 as well;
-    # the branch and bound is checked on the warm path, where it is needed
+    # cold or from a cold-started neighbour (wcgain._FULL_WARM False) the whole box proves
+    # the 3 % level for T5 as well; the branch and bound is checked on the warm chain,
+    # where it is needed
     s = control.tf("s")
     d1 = ureal("d1", 0.0, range=(-1.0, 1.0))
     d2 = ureal("d2", 0.0, range=(-1.0, 1.0))

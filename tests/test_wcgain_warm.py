@@ -89,3 +89,27 @@ def test_split_skipped_where_it_failed_nearby_same_bounds(monkeypatch):
     assert skip.lower == pytest.approx(every.lower, rel=1e-9)
     assert skip.lower == pytest.approx(1.2 * peak_gain(1.0, 0.2), rel=1e-6)
     assert skip.upper == pytest.approx(every.upper, rel=1e-9)
+
+
+def test_full_solves_warm_from_cold_anchors_same_bounds(monkeypatch):
+    # full-structure solves start from the nearest cold-started one (an anchor), never
+    # from a warm-started one: the same certified bounds as every solve cold (_ANCHOR 0),
+    # the closed-form worst case as the lower bound, fewer cold solves than points
+    import control
+
+    from flexsat.uncertain import ureal
+    from test_wcgain_branch import peak_gain
+
+    s = control.tf("s")
+    d1 = ureal("d1", 0.0, range=(-1.0, 1.0))
+    d2 = ureal("d2", 0.0, range=(-1.0, 1.0))
+    g = (16 * d1 ** 5 - 20 * d1 ** 3 + 5 * d1) / (s ** 2 + 0.2 * s + 1) * (1 + 0.2 * d2)
+    anchored = flexsat.wcgain(g)
+    monkeypatch.setattr(wg, "_ANCHOR", 0.0)
+    cold = flexsat.wcgain(g)
+    assert anchored.certified and cold.certified
+    assert anchored.lower == pytest.approx(1.2 * peak_gain(1.0, 0.2), rel=1e-6)
+    assert anchored.lower == pytest.approx(cold.lower, rel=1e-9)
+    assert anchored.upper == pytest.approx(cold.upper, rel=1e-9)
+    assert anchored.info["cold_full_solves"] < cold.info["cold_full_solves"]
+    assert cold.info["cold_full_solves"] == cold.info["n_frequencies"]

@@ -109,7 +109,8 @@ class WcgainResult:
         (``"split"``: scalings of the structure with the repeated blocks split,
         ``"full"``: of the structure itself, ``"branched"``: sub-boxes) and its bound;
         ``intervals`` the interval certified from each (where the time goes, and why);
-        ``split_solves`` the number of split-structure solves tried.
+        ``split_solves`` the number of split-structure solves tried,
+        ``cold_full_solves`` of full-structure ones started cold.
     """
 
     lower: float
@@ -273,13 +274,17 @@ _ROUGH_ITERS = 15
 # or, as before, with a rough cold solve then from the previous full solve (False; kept
 # for the tests that compare the two)
 _NEIGHBOUR_WARM = True
-# full-structure solves start cold (False) or from the previous full solve (True, as
-# before): on spacecraft A's challenging loop the previous solve's scalings, nearly
-# singular in one direction of a repeated block (an optimum at infinity), left the warm
-# solves at 72-98 rad/s 2-6 s long and unable to prove the level at 78-85 rad/s
-# (mu 1.2-1.7 after 800 iterations: 4 branched frequencies, 80.43 rad/s alone 37-41 s),
-# where a cold solve proves it in 1-4 s (mu 0.945-0.98 at 10 frequencies there)
+# full-structure solves start from the previous full solve (True, as before) or from the
+# nearest cold-started one within _ANCHOR in log frequency, cold where there is none or
+# where that warm solve fails (False). On spacecraft A's challenging loop the chain of
+# warm starts drifted into nearly singular scalings (an optimum at infinity in one
+# direction of a repeated block): the solves at 72-98 rad/s took 2-6 s and could not
+# prove the level at 78-85 rad/s (mu 1.2-1.7 after 800 iterations: 4 branched
+# frequencies, 80.43 rad/s alone 37-41 s). A cold solve proves it there in 1-6 s (mu
+# 0.945-0.98 at 10 frequencies), and a solve warm started from the previous point's cold
+# solve in 0.3-1.6 s (all 9 points of 74.6-89.8 rad/s; 9.4 s against 31.6 s cold)
 _FULL_WARM = False
+_ANCHOR = 0.3
 # a point skips the split solve when the split solve last tried near it (within _NEAR
 # in log frequency) did not prove the level (True), or tries it first everywhere (False,
 # as before): where the repeated blocks need their full scalings, each split solve
@@ -543,14 +548,24 @@ def _wcgain(perf: _Perf, names, source, omega, tol, gap, seed, restarts, npts, m
     level = {"beta": max((1.0 + gap) * lower, 1e-300)}
     unbounded = [False]
 
-    def beta_point(w: float, mw: np.ndarray, warm, nd=nd, blocks=perf.blocks):
-        """``b(w)``: mu solves at increasing b while mu > 1, then the scalings' value."""
+    def beta_point(w: float, mw: np.ndarray, warm, nd=nd, blocks=perf.blocks,
+                   prove: bool = False):
+        """``b(w)``: mu solves at increasing b while mu > 1, then the scalings' value.
+
+        ``prove``: only whether the level holds matters (the DC point, certified for a band
+        below the first interval): a first solve that proves it with 5 % to spare ends the
+        search (its scalings' value, not refined).
+        """
         b = level["beta"]
         r = None
-        for _ in range(40):
+        for k in range(40):
             r = mussv(_scaled(mw, nd, b), blocks, tol=tol, maxiter=maxiter, lower=False,
-                      warm=warm, threads=None)
+                      warm=warm, atol=0.95 if prove and k == 0 else 0.0, threads=None)
             warm = r
+            if prove and k == 0 and r.upper <= 1.0:
+                bw = _beta_of(mw, nd, r.D, r.G)
+                if bw is not None and bw <= b:
+                    return r, bw
             if r.upper <= 1.0:
                 break
             b *= max(1.05, min(r.upper ** 2, 10.0))
@@ -640,6 +655,29 @@ def _wcgain(perf: _Perf, names, source, omega, tol, gap, seed, restarts, npts, m
         near = [w2 for w2 in split_proved if w2 > 0 and abs(np.log(w2 / w)) < _NEAR]
         return bool(near) and not split_proved[min(near, key=lambda w2: abs(np.log(w2 / w)))]
 
+    def full_solve(w: float, mw: np.ndarray, b: float):
+        """Full-structure scalings at level ``b``: ``(result, b(w) or None)``.
+
+        Warm started from the nearest cold-started full solve within ``_ANCHOR`` (log
+        frequency), never from a warm-started one; cold where there is none, or where
+        the warm solve does not prove the level (that cold solve is then an anchor).
+        """
+        def solve(warm):
+            r = mussv(_scaled(mw, nd, b), perf.blocks, tol=tol, maxiter=maxiter,
+                      lower=False, warm=warm, atol=0.95, threads=None)
+            return r, (_beta_of(mw, nd, r.D, r.G) if r.upper <= 1.0 else None)
+
+        if _FULL_WARM:  # the previous full solve, whatever its start
+            return solve(prev["full"])
+        near = [w2 for w2 in anchors if w > 0 and w2 > 0 and abs(np.log(w2 / w)) < _ANCHOR]
+        if near:
+            r, bw = solve(anchors[min(near, key=lambda w2: abs(np.log(w2 / w)))])
+            if bw is not None and bw <= b:
+                return r, bw
+        r, bw = solve(None)
+        anchors[w] = r
+        return r, bw
+
     def _evaluate_point(w: float, mw: np.ndarray) -> None:
         b = level["beta"]
         cands = []
@@ -650,10 +688,7 @@ def _wcgain(perf: _Perf, names, source, omega, tol, gap, seed, restarts, npts, m
             if bw is not None:
                 cands.append((r, bw))
         if not cands or cands[0][1] > b:
-            r = mussv(_scaled(mw, nd, b), perf.blocks, tol=tol, maxiter=maxiter,
-                      lower=False, warm=prev["full"] if _FULL_WARM else None, atol=0.95,
-                      threads=None)
-            bw = _beta_of(mw, nd, r.D, r.G) if r.upper <= 1.0 else None
+            r, bw = full_solve(w, mw, b)
             leaves = (branch_point(w, mw, r, b) if (bw is None or bw > b) and branch > 0
                       else [])
             if leaves is None:  # a sub-box centre is unstable: no finite bound
@@ -682,6 +717,7 @@ def _wcgain(perf: _Perf, names, source, omega, tol, gap, seed, restarts, npts, m
     branched: dict[float, list[Box]] = {}  # w -> sub-boxes of the branch and bound
     points: dict[float, dict] = {}  # w -> time, path and bound of its evaluation
     split_proved: dict[float, bool] = {}  # w -> whether its split solve proved the level
+    anchors: dict[float, MussvResult] = {}  # w -> its cold-started full solve
 
     def branch_point(w: float, mw: np.ndarray, r0, b: float) -> list[Box] | None:
         """Sub-boxes proving ``b`` at ``w``; ``[]`` when ``branch`` of them do not.
@@ -729,7 +765,7 @@ def _wcgain(perf: _Perf, names, source, omega, tol, gap, seed, restarts, npts, m
         real = sr[:-1]
         blocks = [[-int(k), 0] for k in real if k > 0] + [[perf.p, perf.p]]
         r, bw = beta_point(0.0, mr.astype(complex), None, nd=int(real.sum()),
-                           blocks=blocks)
+                           blocks=blocks, prove=True)
         if np.isfinite(bw) and bw > level["beta"]:
             level["beta"] = (1.0 + gap / 2) * bw
         return bw
@@ -847,7 +883,7 @@ def _wcgain(perf: _Perf, names, source, omega, tol, gap, seed, restarts, npts, m
         certified=bool(certified), certified_intervals=[tuple(x) for x in merged],
         message="; ".join(msg),
         info={"n_frequencies": len(evals), "rounds": rounds, "points": points,
-              "split_solves": len(split_proved),
+              "split_solves": len(split_proved), "cold_full_solves": len(anchors),
               "intervals": {w: v[:2] for w, v in intervals.items()}, "verified_gain": verified,
               "branched": {w: len(v) for w, v in branched.items()},
               "uncovered": gaps, "time_lower_s": t_low - t0, "time_upper_s": t_up - t_low,
