@@ -460,8 +460,12 @@ def _search(perf: _Perf, starts: list[np.ndarray], tol_h: float, maxiter: int = 
                 return np.inf, d0, w0
             if g0 > best[0]:
                 best = (g0, d0, w0)
+            # (maxfun: a start whose line searches stall on the switching peaks, e.g.
+            # 239 evaluations for 30 iterations at 1.8175 on spacecraft A's loop where
+            # the best start needs 31, stops at 3 evaluations per iteration allowed)
             res = minimize(fun, d0, jac=True, method="L-BFGS-B", bounds=[(-1, 1)] * n,
-                           options={"maxiter": maxiter, "ftol": 1e-10, "gtol": 1e-10})
+                           options={"maxiter": maxiter, "maxfun": 3 * maxiter,
+                                    "ftol": 1e-10, "gtol": 1e-10})
             d = np.clip(res.x, -1, 1)
         except _Unstable as exc:
             return np.inf, exc.delta, np.nan
