@@ -36,6 +36,15 @@ with giving up allowed in the sub-box solves as well, the branch and bound faile
 80.43 rad/s and the level rose to 4.0); skipping the split solve next to a point that
 needed the full structure (315 s: one point took 137 s); starting a point next to a
 branched one from its partition (459 s: the branching spread over the whole band).
+Then the cause: the full-structure solves were warm started from the previous full solve,
+a chain that drifted into nearly singular scalings; a cold solve proves the level in 1-6 s
+at every one of the branched frequencies, and a solve warm started from the previous
+point's cold solve in 0.3-1.6 s. With full solves started from the nearest cold-started
+one (cold where none is within a factor 1.35 or the warm one fails): 115.6 s (cold
+only) -> 83.6 s, no branching; with split solves skipped next to a failed one, the DC
+point's first solve stopping once proven, the lower bound without a second eigen-
+decomposition per evaluation and 3 evaluations per local-search iteration: 73.3 s
+(other jobs on the machine), the same bounds [2.31728, 2.38680].
 """
 
 from __future__ import annotations
