@@ -113,3 +113,23 @@ def test_full_solves_warm_from_cold_anchors_same_bounds(monkeypatch):
     assert anchored.upper == pytest.approx(cold.upper, rel=1e-9)
     assert anchored.info["cold_full_solves"] < cold.info["cold_full_solves"]
     assert cold.info["cold_full_solves"] == cold.info["n_frequencies"]
+
+
+def test_lower_bound_searches_on_dask_identical_to_serial(system):
+    # the local searches of the lower bound (one per start) run as Dask tasks on an
+    # embedded cluster: the serial outcome, bound for bound
+    pytest.importorskip("distributed")
+    serial = flexsat.wcgain(system, seed=3)
+    par = flexsat.wcgain(system, seed=3, workers=2)
+    assert par.lower == serial.lower and par.upper == serial.upper
+    assert par.worst_case == serial.worst_case
+    assert par.critical_frequency == serial.critical_frequency
+
+
+def test_bad_parallel_arguments_fail_before_any_computation(system):
+    with pytest.raises(ValueError, match="workers"):
+        flexsat.wcgain(system, workers=0)
+    with pytest.raises(TypeError, match="client must be a dask.distributed.Client"):
+        flexsat.wcgain(system, client="tcp://127.0.0.1:1")
+    with pytest.raises(ValueError, match="only one of"):
+        flexsat.wcgain(system, workers=2, scheduler="tcp://127.0.0.1:1")

@@ -40,6 +40,7 @@ scalings) and the level raised to it.
 
 from __future__ import annotations
 
+from contextlib import ExitStack
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -316,7 +317,9 @@ def _interval(loop: _Loop, dmat: np.ndarray, gmat: np.ndarray, w0: float):
     for alpha in _SHIFTS:
         dd = dn + alpha * np.eye(dn.shape[0])
         lo, hi = _certify_interval(loop, dd, gn, 1.0, w0)
-        if hi > lo:
+        # (the spot check only shrinks an interval: one no wider than the best so far
+        # cannot be kept, and is not checked)
+        if hi > lo and _width(lo, hi, w0) > _width(*best, w0):
             lo, hi = _spot_check(loop, dd, gn, 1.0, lo, hi, w0)
         if _width(lo, hi, w0) > _width(*best, w0):
             best = (lo, hi)
@@ -342,7 +345,8 @@ def _width(lo: float, hi: float, w0: float) -> float:
 def wcgain(system: Any, *, omega: np.ndarray | None = None, inputs=None, outputs=None,
            tol: float = 1e-3, gap: float = 0.03, seed: int = 0, restarts: int = 6,
            npts: int = 60, max_points: int = 300, maxiter: int = 800,
-           threads: int | None = 1, branch: int = 0) -> WcgainResult:
+           threads: int | None = 1, branch: int = 0, workers: int | None = None,
+           client: Any = None, scheduler: str | None = None) -> WcgainResult:
     """Worst-case H-infinity gain of an uncertain system over its parameter box.
 
     Parameters
@@ -384,6 +388,14 @@ def wcgain(system: Any, *, omega: np.ndarray | None = None, inputs=None, outputs
         Young 1997). Where ``branch`` sub-boxes do not prove the level, the point gets the
         whole box's own level as without branching (never looser). One mu solve per
         sub-box and a few rough ones per split.
+    workers : int, optional
+        Run the lower bound's local searches (one per start) on an embedded local Dask
+        cluster of this many one-thread workers (``flexsat.tuning._parallel``).
+    client : dask.distributed.Client, optional
+        Run them on this existing cluster instead.
+    scheduler : str, optional
+        Address of an existing Dask scheduler, connected for the call.
+        The result does not depend on where the searches run (the serial one).
 
     Returns
     -------
@@ -393,7 +405,9 @@ def wcgain(system: Any, *, omega: np.ndarray | None = None, inputs=None, outputs
     Raises
     ------
     TypeError, ValueError
-        If ``system``, ``omega`` or the channels are malformed.
+        If ``system``, ``omega`` or the channels are malformed, or ``workers`` /
+        ``client`` / ``scheduler`` are (an unreachable scheduler included), before any
+        computation.
 
     Notes
     -----
@@ -417,9 +431,15 @@ def wcgain(system: Any, *, omega: np.ndarray | None = None, inputs=None, outputs
                        ("maxiter", maxiter), ("branch", branch)):
         if isinstance(val, bool) or not isinstance(val, int | np.integer) or val < 0:
             raise ValueError(f"{label}: expected a non-negative integer, got {val!r}")
-    with blas_threads(threads):
-        return _wcgain(_Perf(m, sizes, rows, cols), names, source, omega, tol, gap, seed,
-                       restarts, npts, max_points, maxiter, branch)
+    from flexsat.tuning._parallel import check_parallel, engine
+
+    check_parallel(workers, client, scheduler)
+    with ExitStack() as stack:
+        if client is None:  # this call's own engine (None: serial)
+            client = stack.enter_context(engine(workers, scheduler))
+        with blas_threads(threads):
+            return _wcgain(_Perf(m, sizes, rows, cols), names, source, omega, tol, gap,
+                           seed, restarts, npts, max_points, maxiter, branch, client)
 
 
 def _grid(perf: _Perf, omega, npts: int) -> np.ndarray:
@@ -436,30 +456,33 @@ def _grid(perf: _Perf, omega, npts: int) -> np.ndarray:
     return grid if grid.size else np.array([1.0])
 
 
-def _search(perf: _Perf, starts: list[np.ndarray], tol_h: float, maxiter: int = 30):
-    """Maximise the norm over the box from each start; ``(gamma, delta, omega)`` best."""
-    best = (-1.0, np.zeros(len(perf.sizes)), np.nan)
+def _search_one(perf: _Perf, d0: np.ndarray, tol_h: float, maxiter: int = 30,
+                threads: int | None = None):
+    """One local search of the norm over the box from ``d0`` (a Dask task or a call).
+
+    Returns ``(gamma, delta, omega, unstable)``: the best of the start and the search's
+    end; ``unstable`` when a ``delta`` met destabilises the system (``gamma`` is then
+    ``inf`` and ``delta`` that point). ``threads``: BLAS threads (None: as set).
+    """
     n = len(perf.sizes)
-    for d0 in starts:
-        d0 = np.clip(np.asarray(d0, dtype=float), -1, 1)
-        memo: dict = {}
+    d0 = np.clip(np.asarray(d0, dtype=float), -1, 1)
+    memo: dict = {}
 
-        def fun(d, memo=memo):
-            key = d.tobytes()
-            if key not in memo:
-                memo.clear()
-                memo[key] = perf.gain(d, tol_h)
-            g, _, grad = memo[key]
-            if not np.isfinite(g):
-                raise _Unstable(d.copy())
-            return -g, -grad
+    def fun(d):
+        key = d.tobytes()
+        if key not in memo:
+            memo.clear()
+            memo[key] = perf.gain(d, tol_h)
+        g, _, grad = memo[key]
+        if not np.isfinite(g):
+            raise _Unstable(d.copy())
+        return -g, -grad
 
+    with blas_threads(threads):
         try:
             g0, w0, _ = perf.gain(d0, tol_h)
             if not np.isfinite(g0):
-                return np.inf, d0, w0
-            if g0 > best[0]:
-                best = (g0, d0, w0)
+                return np.inf, d0, w0, True
             # (maxfun: a start whose line searches stall on the switching peaks, e.g.
             # 239 evaluations for 30 iterations at 1.8175 on spacecraft A's loop where
             # the best start needs 31, stops at 3 evaluations per iteration allowed)
@@ -468,9 +491,31 @@ def _search(perf: _Perf, starts: list[np.ndarray], tol_h: float, maxiter: int = 
                                     "ftol": 1e-10, "gtol": 1e-10})
             d = np.clip(res.x, -1, 1)
         except _Unstable as exc:
-            return np.inf, exc.delta, np.nan
+            return np.inf, exc.delta, np.nan, True
         g, w, _ = perf.gain(d, tol_h)
-        if not np.isfinite(g):
+    if not np.isfinite(g):
+        return np.inf, d, w, True
+    return (g, d, w, False) if g > g0 else (g0, d0, w0, False)
+
+
+def _search(perf: _Perf, starts: list[np.ndarray], tol_h: float, maxiter: int = 30,
+            client=None):
+    """Maximise the norm over the box from each start; ``(gamma, delta, omega)`` best.
+
+    The starts are independent: with a Dask ``client`` they run as its tasks, and the
+    outcome is the serial one (the best in the order of the starts, ties to the first;
+    the first destabilising start in that order if any).
+    """
+    best = (-1.0, np.zeros(len(perf.sizes)), np.nan)
+    if client is None:
+        outs = (_search_one(perf, d0, tol_h, maxiter) for d0 in starts)
+    else:
+        from flexsat.tuning._parallel import map_ordered
+
+        outs = map_ordered(_search_one, [(perf, d0, tol_h, maxiter, 1) for d0 in starts],
+                           client=client)
+    for g, d, w, unstable in outs:
+        if unstable:
             return np.inf, d, w
         if g > best[0]:
             best = (g, d, w)
@@ -519,7 +564,7 @@ def _mu_start(perf: _Perf, w: float, beta: float, seed: int) -> np.ndarray | Non
 
 
 def _wcgain(perf: _Perf, names, source, omega, tol, gap, seed, restarts, npts, max_points,
-            maxiter, branch=0) -> WcgainResult:
+            maxiter, branch=0, client=None) -> WcgainResult:
     import time as _time
 
     t0 = _time.perf_counter()
@@ -533,7 +578,8 @@ def _wcgain(perf: _Perf, names, source, omega, tol, gap, seed, restarts, npts, m
         return WcgainResult(np.inf, np.inf, zero, _physical(source, zero), float(w_nom),
                             np.inf, curve, True, [], "nominal system is unstable: gain inf")
     rng = np.random.default_rng(seed)
-    lower, delta, w_crit = _search(perf, _vertex_starts(perf, rng, restarts, tol_h), tol_h)
+    lower, delta, w_crit = _search(perf, _vertex_starts(perf, rng, restarts, tol_h), tol_h,
+                                   client=client)
     t_low = _time.perf_counter()
     if not np.isfinite(lower):  # a delta of the box destabilises: nothing to bound
         normalized = {nm: float(v) for nm, v in zip(names, delta, strict=True)}
@@ -849,7 +895,7 @@ def _wcgain(perf: _Perf, names, source, omega, tol, gap, seed, restarts, npts, m
             top = max(branched[w], key=lambda lf: -np.inf if lf.beta is None else lf.beta)
             if np.any(top.centre != 0):
                 starts.append(top.centre.copy())
-        g2, d2, w2 = _search(perf, starts, tol_h)
+        g2, d2, w2 = _search(perf, starts, tol_h, client=client)
         if g2 > lower:
             lower, delta, w_crit = g2, d2, w2
     if upper < lower:  # the level was set before the second search improved the lower
