@@ -71,11 +71,26 @@ def run() -> dict:
     prob = disturbance_rejection_problem(result.model, specs, avionics)
     ins, outs = prob.channels[0]
     speed_before = _machine_speed_ms()
+    kw = {"inputs": list(ins), "outputs": list(outs), "npts": 20, "max_points": 120,
+          "branch": 16}
     t0 = time.perf_counter()
-    res = flexsat.wcgain((cl, blocks), inputs=list(ins), outputs=list(outs), npts=20,
-                         max_points=120, branch=16)
+    res = flexsat.wcgain((cl, blocks), **kw)
     t = time.perf_counter() - t0
     ratio = res.upper / res.lower if res.lower > 0 else float("inf")
+    # the lower bound's local searches on 2 workers of an embedded Dask cluster (the
+    # rest of the computation stays in this process): the same bounds
+    par = {}
+    try:
+        import distributed  # noqa: F401
+    except ImportError:
+        par = {"skipped": "dask.distributed not installed"}
+    else:
+        t0 = time.perf_counter()
+        res2 = flexsat.wcgain((cl, blocks), workers=2, **kw)
+        t2 = time.perf_counter() - t0
+        par = {"time_s": round(t2, 3), "time_lower_s": round(res2.info["time_lower_s"], 3),
+               "identical": bool(res2.lower == res.lower and res2.upper == res.upper),
+               "meets_target": bool(t2 < 60.0 and ratio <= 1.05)}
     return {"delta_size": sum(r for _, r in blocks), "parameters": len(blocks),
             "nominal": res.nominal, "design_gamma_check": design.gamma_check,
             "lower": res.lower, "upper": res.upper, "upper_over_lower": ratio,
@@ -85,7 +100,9 @@ def run() -> dict:
             "time_lower_s": round(res.info["time_lower_s"], 3),
             "time_upper_s": round(res.info["time_upper_s"], 3),
             "message": res.message, "target_s": 60.0, "target_ratio": 1.05,
-            "meets_target": bool(t < 60.0 and ratio <= 1.05),
+            "meets_target": bool(t < 60.0 and ratio <= 1.05), "workers_2": par,
+            "split_solves": res.info["split_solves"],
+            "cold_full_solves": res.info["cold_full_solves"],
             "study_time_s": round(t_study, 1),
             "branched_frequencies": {f"{w:.6g}": k for w, k in res.info["branched"].items()},
             "eigh_152_top16_ms_before_after": [speed_before, _machine_speed_ms()]}

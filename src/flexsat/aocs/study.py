@@ -244,7 +244,7 @@ def _robustness(config: StudyConfig, result: StudyResult, final: DesignResult, a
                 d.worst_case_gains = study_channel_gains(
                     {"spacecraft": sc, "controller": d.controller, "specs": d.specs,
                      "avionics": avionics, "channel_norms": d.channel_norms},
-                    d.name, config.robustness)
+                    d.name, config.robustness, client=client)
 
 
 def _conclusion(result: StudyResult, final: DesignResult) -> str:

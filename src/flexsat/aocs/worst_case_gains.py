@@ -55,7 +55,7 @@ def worst_case_channel_gains(result_or_pieces: Any, design: str | None = None, *
         parameters are normalised to the widened box, their physical values are exact).
     **options
         Passed to `flexsat.wcgain` (``tol``, ``gap``, ``npts``, ``max_points``, ``seed``,
-        ``branch``).
+        ``branch``, ``workers``, ``client``, ``scheduler``).
 
     Returns
     -------
@@ -110,7 +110,8 @@ def worst_case_channel_gains(result_or_pieces: Any, design: str | None = None, *
     return {k2: _plain(v) for k2, v in out.items()}
 
 
-def study_channel_gains(pieces: dict, design: str, robustness: Any) -> dict:
+def study_channel_gains(pieces: dict, design: str, robustness: Any,
+                        client: Any = None) -> dict:
     """Worst-case channel gains of a study's design with its ``[robustness]`` settings.
 
     Parameters
@@ -123,6 +124,8 @@ def study_channel_gains(pieces: dict, design: str, robustness: Any) -> dict:
     robustness : RobustnessConfig
         The study's ``[robustness]`` table: ``box_scale`` and ``wcgain_branch`` (the
         ``branch`` of `flexsat.wcgain`) are used.
+    client : dask.distributed.Client, optional
+        The study's cluster: the lower bounds' local searches run on it.
 
     Returns
     -------
@@ -130,7 +133,7 @@ def study_channel_gains(pieces: dict, design: str, robustness: Any) -> dict:
         As :func:`worst_case_channel_gains`.
     """
     return worst_case_channel_gains(pieces, design, box_scale=robustness.box_scale,
-                                    branch=robustness.wcgain_branch)
+                                    branch=robustness.wcgain_branch, client=client)
 
 
 def _plain(entry: dict) -> dict:
