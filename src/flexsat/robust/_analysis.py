@@ -25,6 +25,7 @@ import control
 import numpy as np
 from scipy.optimize import minimize_scalar
 
+from ._bracket import bracket
 from ._certificate import _certify_interval, _gap_point, _spot_check, _uncovered
 from ._loop import _Loop
 from ._rank import reduce_repeated
@@ -55,6 +56,9 @@ _LOWER_POWER_POINTS = 8
 _LOWER_SHRINK_POINTS = 6
 # tight mode (no goal): the margin bracket aimed at, relative (Analysis.tighten)
 _TIGHT_GAP = 0.02
+# large problems in tight mode: the bracket certified directly (robust._bracket), a
+# little narrower than the one aimed at
+_BRACKET_GAP = 0.019
 # fraction of the goal's level that a bound must reach to be accepted without more work
 # (the slack widens the certified frequency interval around the point)
 _GOAL_SLACK = 0.9
@@ -222,6 +226,7 @@ class Analysis:
         self.counts = {"rounds": 0, "re_solved_for_goal": 0, "spikes_re_solved": 0}
         self.message: list[str] = []
         self.extra_seeds: dict[float, np.ndarray] = {}
+        self.bracket_worst: tuple[float, np.ndarray] | None = None  # (rho, direction)
 
     # -- phases -------------------------------------------------------------------------
     def run(self) -> RobstabResult:
@@ -236,17 +241,26 @@ class Analysis:
         # lightly damped poles (it cannot miss a peak: it proves bounds on whole
         # intervals); pre-placing them cost time for nothing there (spacecraft loop: 45 s
         # instead of 57 s, the same margin).
-        if not self.ratol:
+        # tight mode on a large problem: the worst case first, then the certificate of
+        # the bracket's level (robust._bracket), which needs no flanks either
+        tight_large = self.margin_goal is None and self.loop.nd > _TIGHT_ND
+        if not self.ratol and not tight_large:
             grid = self.add_flanks(grid, prev0)
         if self.early_disproof() and self.ratol and not self.disproved:
             grid = self.add_flanks(grid, prev0)  # the tightest bounds are wanted: flanks
-        self.evaluate(grid)
-        t1 = time.perf_counter()
-        self.refine_peaks()
-        self.counts["spikes_re_solved"] = self.resolve_spikes()
-        t2 = time.perf_counter()
-        self.dc_point()
-        self.certify_axis()
+        t_rough = time.perf_counter()
+        if tight_large and bracket(self, grid, _BRACKET_GAP):
+            t1 = t2 = t_rough  # its time counts as certify's
+        else:
+            if tight_large:  # no verified worst case to bracket: the usual refinement
+                grid = self.add_flanks(grid, prev0)
+            self.evaluate(grid)
+            t1 = time.perf_counter()
+            self.refine_peaks()
+            self.counts["spikes_re_solved"] = self.resolve_spikes()
+            t2 = time.perf_counter()
+            self.dc_point()
+            self.certify_axis()
         t3 = time.perf_counter()
         self.search_worst_case()
         t4 = time.perf_counter()
@@ -663,6 +677,11 @@ class Analysis:
             intervals, gaps, level, top, r2 = self.certify(1.1 * level, top,
                                                            max(1, max_points // 4))
             rounds += r2
+        self.set_certificate(intervals, gaps, level, rounds)
+
+    def set_certificate(self, intervals: dict, gaps: list, level: float,
+                        rounds: int) -> None:
+        """Keep a certificate of the axis and the curves of the points solved so far."""
         self.counts["rounds"] = rounds
         self.intervals, self.level = intervals, level
         self.certified = not gaps
@@ -674,10 +693,15 @@ class Analysis:
         self.margin_lower = (1.0 / level if self.certified else
                              (1.0 / self.top if self.top > 0 else np.inf))
 
-    def search_worst_case(self) -> None:
-        """Destabilising perturbation on the closed loop, verified (``self.worst``)."""
-        loop, names, blocks = self.loop, self.names, self.blocks
-        ws, ups, top, margin_lower = self.ws, self.ups, self.top, self.margin_lower
+    def find_worst(self, ws: np.ndarray, ups: np.ndarray, top: float, margin_lower: float,
+                   certified: bool):
+        """Smallest closed-loop crossing ``(rho, d)`` found from the bounds ``ups``, or None.
+
+        Rays from the sign patterns of :func:`_search_starts` (and the DC perturbation),
+        and, without a goal or without a crossing, from the poles near the mu peaks; the
+        best crossing is polished (:func:`_polish_worst`). Not yet verified.
+        """
+        loop, blocks = self.loop, self.blocks
         rng = np.random.default_rng(self.seed)
         starts = _search_starts(loop, self.st, ws, ups, rng, self.restarts)
         if self.dc_delta is not None:  # verified at w = 0: A_cl is singular at dc_delta
@@ -687,7 +711,7 @@ class Analysis:
         rho_max = max(4.0 / top if top > 0 else 4.0, 2.0)
         if np.isfinite(margin_lower):
             rho_max = max(rho_max, 2.0 * margin_lower)
-        rho_min = (0.999 * margin_lower if self.certified and np.isfinite(margin_lower)
+        rho_min = (0.999 * margin_lower if certified and np.isfinite(margin_lower)
                    else 0.0)
         found = _worst_case(loop, starts, rho_max, rho_min)
         if self.early_worst is not None and (found is None
@@ -703,6 +727,18 @@ class Analysis:
                 found = more
         if found is not None and len(loop.sizes) > 1:
             found = _polish_worst(loop, blocks, *found)
+        return found
+
+    def search_worst_case(self) -> None:
+        """Destabilising perturbation on the closed loop, verified (``self.worst``).
+
+        In the bracket mode (:meth:`bracket`) the crossing it found before certifying is
+        taken, not searched again.
+        """
+        loop, names, blocks = self.loop, self.names, self.blocks
+        ws, ups = self.ws, self.ups
+        found = (self.bracket_worst if self.bracket_worst is not None else
+                 self.find_worst(ws, ups, self.top, self.margin_lower, self.certified))
         self.worst = None
         self.margin_upper = np.inf
         self.wc_freq = self.w_peak
@@ -749,8 +785,9 @@ class Analysis:
         lower = np.append(self.lower_curve, max(res.lower, 1.0 / rho))
         order = np.argsort(ws)
         ws, ups, lower = ws[order], ups[order], lower[order]
-        # mu upper at the critical frequency itself
-        self.evaluate(np.array([wc_freq]))
+        # mu upper at the critical frequency itself (the bracket mode solved it already)
+        if self.bracket_worst is None or wc_freq not in self.evals:
+            self.evaluate(np.array([wc_freq]))
         self.ups = np.array([self.evals[float(w)].upper if np.isnan(u) else u
                              for w, u in zip(ws, ups, strict=True)])
         self.ws, self.lower_curve = ws, lower
