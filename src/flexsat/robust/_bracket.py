@@ -40,6 +40,9 @@ __all__ = ["bracket"]
 _TARGET = 0.9
 # ... and a bound this fraction below the level is kept without a further try
 _ACCEPT_SLACK = 0.005
+# a cold or longer retry (the warm start stalled) stops at this fraction of the level
+# (spacecraft A at 403 rad/s: 0.520 after 1685 cold iterations, 11 s)
+_RETRY_TARGET = 0.95
 # iterations of the warm-started try before a cold start is tried (a warm start from a
 # distant frequency can stall in a badly scaled region: spacecraft A at 266 rad/s, 0.574
 # after 800 warm iterations, 0.515 after 293 cold ones)
@@ -84,8 +87,8 @@ def _solve_below(an: Analysis, w: float, level: float) -> MussvResult:
     The rough bound if it is already below the target ``_TARGET * level``; else a
     short solve warm-started from the nearest solved point, then (unless that one is
     below ``level / (1 + _ACCEPT_SLACK)``) a cold one, then the best continued with
-    ``_LONG_ITERS`` times the iterations while still above the level. Each stops as
-    soon as it is below the target.
+    ``_LONG_ITERS`` times the iterations while still above the level. The first stops
+    as soon as it is below the target, the retries below ``_RETRY_TARGET * level``.
     """
     target = _TARGET * level
     accept = level / (1.0 + _ACCEPT_SLACK)
@@ -96,20 +99,21 @@ def _solve_below(an: Analysis, w: float, level: float) -> MussvResult:
     rough = best
     mw = an.loop.freqresp(np.array([w]))[0]
 
-    def solve(warm, maxiter):
+    def solve(warm, maxiter, atol):
         _count(an, "bracket_solves")
-        r = mussv(mw, an.blocks, tol=an.tol, lower=False, atol=target, threads=None,
+        r = mussv(mw, an.blocks, tol=an.tol, lower=False, atol=atol, threads=None,
                   warm=warm, maxiter=maxiter)
         return r if best is None or r.upper < best.upper else best
 
     if an.solved:  # never from the rough pass: its scalings are badly scaled
         keys = np.array(list(an.solved))
         near = an.solved[float(keys[np.argmin(np.abs(np.log1p(keys) - np.log1p(w)))])]
-        best = solve(near, min(an.maxiter, _WARM_ITERS))
+        best = solve(near, min(an.maxiter, _WARM_ITERS), target)
+    # the retries only need a certificate: they stop closer to the level
     if best is None or best.upper > accept:
-        best = solve(None, an.maxiter)
+        best = solve(None, an.maxiter, _RETRY_TARGET * level if an.solved else target)
     if best.upper > level and best is not rough:  # continued for longer
-        best = solve(best, _LONG_ITERS * an.maxiter)
+        best = solve(best, _LONG_ITERS * an.maxiter, _RETRY_TARGET * level)
     an.evals[w] = best
     if best is not rough:
         an.solved[w] = best
@@ -188,4 +192,8 @@ def bracket(an: Analysis, grid: np.ndarray, gap: float) -> bool:
                                                    max(1, an.max_points // 4))
         rounds += r2
     an.set_certificate(intervals, gaps, level, rounds)
+    an.message.append(f"tight bracket: the level {level:.6g} certified from the worst case "
+                      f"first ({an.counts.get('bracket_solves', 0)} solves, "
+                      f"{an.counts.get('bracket_skipped', 0)} points inside certified "
+                      "intervals skipped)")
     return True
