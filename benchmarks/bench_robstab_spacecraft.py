@@ -67,6 +67,21 @@ def tight(sc, controller, specs) -> dict:
     Margin bounds within 2 % of each other in under 60 s, and the fraction of
     `lower_over_upper` on the tight curves (with a goal the upper bounds stop at the
     goal's level, so that fraction mostly measures the level).
+
+    Since the bracket mode (``robust._bracket``: the worst case first, then the level
+    ``1.019 / u`` certified directly, each point solved only as far as that needs):
+    [1.7335, 1.76644], gap 1.90 %, certified, in 119-126 s (three runs, the machine shared
+    with one other process; 127 solves, 44 grid points skipped inside certified
+    intervals). Before, on the same machine and load: [1.54571, 1.76644], gap 14.3 %, in
+    490 s: the first certificate left gaps (refilled at 1.1 times the level) and the
+    re-certification after the 4x re-solves (``tighten``) left gaps again, so it was not
+    kept. Split of those 490 s: rough pass 21, refinement 86 (57 of 121 solves above
+    their stop level, 75 s), peak search 69 (36 solves, all to ``maxiter``), spike
+    re-solves 51, certificate 52, worst case 11, lower curve 15, tighten 183 (25 cold
+    re-solves at 3200 iterations, 171 s). Now: rough pass 13-16, worst case from the
+    rough bounds about 9, certificate solves 78-81, lower curve 10. The upper curve has
+    fewer points (those solved, 125 instead of 168) and its bounds stop 10 % below the
+    level, not at their tightest.
     """
     speed = _machine_speed_ms()
     t0 = time.perf_counter()
@@ -77,6 +92,7 @@ def tight(sc, controller, specs) -> dict:
             "margin_upper": entry.margin_upper,
             "gap": entry.margin_upper / entry.margin_lower - 1.0,
             "certified": entry.certified, "target_gap": 0.02, "target_s": 60.0,
+            "message": entry.message,
             "lower_over_upper": lower_over_upper({"omega": entry.mu.omega,
                                                   "lower": entry.mu.lower,
                                                   "upper": entry.mu.upper}),

@@ -15,6 +15,10 @@ far by frequency, the levels) and runs them in order (METHOD.md s.4):
 8. :meth:`Analysis.lower_bounds` -- the verified mu lower bound at every grid point
    (:mod:`._sweep`);
 9. :meth:`Analysis.result` -- the margin bracket and the result.
+
+In tight mode (no goal) on large problems, phases 4-7 are replaced by
+:func:`flexsat.robust._bracket.bracket`: the worst case from the rough bounds first, then
+the certificate of the level of a 1.9 % bracket around it.
 """
 
 from __future__ import annotations

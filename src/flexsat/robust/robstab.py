@@ -153,7 +153,11 @@ def robstab(system: Any, *, omega: np.ndarray | None = None, tol: float = 1e-3,
         its tightest; a bound above it is also tried from a cold start, and when the
         certified margin stays below the goal the (at most 40) largest bounds are solved
         again, cold and from their neighbours' scalings, before the axis is certified
-        again. None: tightest bounds everywhere (slower). Small problems (Delta of at
+        again. None: the tightest margin bracket (slower): on Delta of more than 40
+        channels the closed-loop worst case ``u`` is searched first and ``mu <= 1.019 /
+        u`` certified directly, each bound solved only as far as that needs (the
+        bracket is then within 1.9 %; the upper curve is not at its tightest); with no
+        verified worst case, tightest bounds everywhere. Small problems (Delta of at
         most 40 channels, where refinement is cheap) always get the tightest bounds.
     threads : int or None
         OpenBLAS threads during the computation.
