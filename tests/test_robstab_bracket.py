@@ -115,3 +115,32 @@ def test_no_verified_crossing_falls_back_to_the_usual_refinement(monkeypatch):
     assert res.certified
     assert res.margin.lower <= 1.0 / mu_peak <= res.margin.upper * (1 + 1e-8)
     assert res.margin.upper == pytest.approx(1.0 / mu_peak, rel=1e-6)
+
+
+def test_a_warm_start_that_stalls_above_the_level_is_retried_cold(monkeypatch):
+    """The warm-started solve is short; when its bound stays above the level (made so
+    here) a cold solve follows, and the better bound is kept: below the level, above the
+    exact real mu (a valid bound)."""
+    an = analysis()
+    w_peak, _ = exact_peak()
+    w = float(w_peak)
+    mu_w = cubic3_real_mu(w, *PAR)
+    level = 1.2 * mu_w
+    near = flexsat.mussv(an.loop.freqresp(np.array([1.05 * w]))[0], an.blocks, lower=False)
+    an.solved[1.05 * w] = near
+    calls = []
+    real = _bracket.mussv
+
+    def stalled_warm(m, blocks, **kw):
+        r = real(m, blocks, **kw)
+        calls.append((kw["warm"] is not None, kw["maxiter"]))
+        if kw["warm"] is not None:
+            r.upper = 2.0 * level  # a warm start stuck far above (still a valid bound)
+        return r
+
+    monkeypatch.setattr(_bracket, "mussv", stalled_warm)
+    best = _bracket._solve_below(an, w, level)
+    assert calls[0] == (True, min(an.maxiter, _bracket._WARM_ITERS))
+    assert calls[1] == (False, an.maxiter)
+    assert mu_w * (1 - 1e-9) <= best.upper <= level
+    assert an.evals[w] is best and an.solved[w] is best
