@@ -70,10 +70,11 @@ def tight(sc, controller, specs) -> dict:
 
     Since the bracket mode (``robust._bracket``: the worst case first, then the level
     ``1.019 / u`` certified directly, each point solved only as far as that needs):
-    [1.7335, 1.76644], gap 1.90 %, certified, in 119-126 s (three runs, the machine shared
+    [1.7335, 1.76644], gap 1.90 %, certified, in 114-126 s (four runs, the machine shared
     with one other process; 127 solves, 44 grid points skipped inside certified
-    intervals). Before, on the same machine and load: [1.54571, 1.76644], gap 14.3 %, in
-    490 s: the first certificate left gaps (refilled at 1.1 times the level) and the
+    intervals; `lower_over_upper` fraction 1.6 %, median 0.193, against 2.4 % and 0.215:
+    the upper curve is looser). Before, on the same machine and load: [1.54571, 1.76644],
+    gap 14.3 %, in 490 s: the first certificate left gaps (refilled at 1.1 times the level) and the
     re-certification after the 4x re-solves (``tighten``) left gaps again, so it was not
     kept. Split of those 490 s: rough pass 21, refinement 86 (57 of 121 solves above
     their stop level, 75 s), peak search 69 (36 solves, all to ``maxiter``), spike
