@@ -40,7 +40,7 @@ scalings) and the level raised to it.
 
 from __future__ import annotations
 
-from contextlib import ExitStack
+from contextlib import nullcontext
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -434,12 +434,18 @@ def wcgain(system: Any, *, omega: np.ndarray | None = None, inputs=None, outputs
     from flexsat.tuning._parallel import check_parallel, engine
 
     check_parallel(workers, client, scheduler)
-    with ExitStack() as stack:
-        if client is None:  # this call's own engine (None: serial)
-            client = stack.enter_context(engine(workers, scheduler))
-        with blas_threads(threads):
-            return _wcgain(_Perf(m, sizes, rows, cols), names, source, omega, tol, gap,
-                           seed, restarts, npts, max_points, maxiter, branch, client)
+
+    def first_engine():
+        # the first (main) lower-bound search's engine: the given client, else one made
+        # for that search alone and closed after it (an idle cluster in this process
+        # slowed the upper bound that follows by 4 %); the second search, short, then
+        # runs serially unless a client was given
+        return nullcontext(client) if client is not None else engine(workers, scheduler)
+
+    with blas_threads(threads):
+        return _wcgain(_Perf(m, sizes, rows, cols), names, source, omega, tol, gap,
+                       seed, restarts, npts, max_points, maxiter, branch, client,
+                       first_engine)
 
 
 def _grid(perf: _Perf, omega, npts: int) -> np.ndarray:
@@ -564,7 +570,7 @@ def _mu_start(perf: _Perf, w: float, beta: float, seed: int) -> np.ndarray | Non
 
 
 def _wcgain(perf: _Perf, names, source, omega, tol, gap, seed, restarts, npts, max_points,
-            maxiter, branch=0, client=None) -> WcgainResult:
+            maxiter, branch=0, client=None, first_engine=None) -> WcgainResult:
     import time as _time
 
     t0 = _time.perf_counter()
@@ -578,8 +584,9 @@ def _wcgain(perf: _Perf, names, source, omega, tol, gap, seed, restarts, npts, m
         return WcgainResult(np.inf, np.inf, zero, _physical(source, zero), float(w_nom),
                             np.inf, curve, True, [], "nominal system is unstable: gain inf")
     rng = np.random.default_rng(seed)
-    lower, delta, w_crit = _search(perf, _vertex_starts(perf, rng, restarts, tol_h), tol_h,
-                                   client=client)
+    starts = _vertex_starts(perf, rng, restarts, tol_h)
+    with (first_engine() if first_engine is not None else nullcontext(client)) as first:
+        lower, delta, w_crit = _search(perf, starts, tol_h, client=first)
     t_low = _time.perf_counter()
     if not np.isfinite(lower):  # a delta of the box destabilises: nothing to bound
         normalized = {nm: float(v) for nm, v in zip(names, delta, strict=True)}
