@@ -390,12 +390,13 @@ def wcgain(system: Any, *, omega: np.ndarray | None = None, inputs=None, outputs
         sub-box and a few rough ones per split.
     workers : int, optional
         Run the lower bound's local searches (one per start) on an embedded local Dask
-        cluster of this many one-thread workers (``flexsat.tuning._parallel``).
+        cluster of this many one-thread workers (``flexsat.tuning._parallel``), made for
+        the main search and closed before the upper bound. The result does not depend on
+        where the searches run: it is the serial one.
     client : dask.distributed.Client, optional
-        Run them on this existing cluster instead.
+        Run them (and the second, shorter search) on this existing cluster instead.
     scheduler : str, optional
-        Address of an existing Dask scheduler, connected for the call.
-        The result does not depend on where the searches run (the serial one).
+        Address of an existing Dask scheduler, connected for the main search.
 
     Returns
     -------
@@ -406,8 +407,8 @@ def wcgain(system: Any, *, omega: np.ndarray | None = None, inputs=None, outputs
     ------
     TypeError, ValueError
         If ``system``, ``omega`` or the channels are malformed, or ``workers`` /
-        ``client`` / ``scheduler`` are (an unreachable scheduler included), before any
-        computation.
+        ``client`` / ``scheduler`` are (an unreachable scheduler included: after the
+        nominal norm, before any long computation).
 
     Notes
     -----
