@@ -55,6 +55,16 @@ def test_recentred_lfr_is_the_sub_box():
         np.testing.assert_allclose(got, want, rtol=0, atol=1e-14)
 
 
+def chebyshev_t5():
+    """``T5(d1) (1 + 0.2 d2) / (s^2 + 0.2 s + 1)`` (d1 repeated 5 times) and its exact
+    worst-case gain ``1.2 / (0.2 sqrt(0.99))`` (``|T5| <= 1`` on ``[-1, 1]``)."""
+    s = control.tf("s")
+    d1 = ureal("d1", 0.0, range=(-1.0, 1.0))
+    d2 = ureal("d2", 0.0, range=(-1.0, 1.0))
+    h = 1 / (s ** 2 + 0.2 * s + 1)
+    return (16 * d1 ** 5 - 20 * d1 ** 3 + 5 * d1) * h * (1 + 0.2 * d2), 1.2 * peak_gain(1.0, 0.2)
+
+
 def test_branch_and_bound_chebyshev_closed_form_and_sampling(monkeypatch):
     # g = T5(d1) (1 + 0.2 d2) / (s^2 + 0.2 s + 1): |T5| <= 1 on [-1, 1] (= 1 at d1 =
     # +-cos(k pi / 5)), so the worst gain is 1.2 ||h||_inf exactly; the whole-box scalings
@@ -66,12 +76,7 @@ def test_branch_and_bound_chebyshev_closed_form_and_sampling(monkeypatch):
     # cold or from a cold-started neighbour (wcgain._FULL_WARM False) the whole box proves
     # the 3 % level for T5 as well; the branch and bound is checked on the warm chain,
     # where it is needed
-    s = control.tf("s")
-    d1 = ureal("d1", 0.0, range=(-1.0, 1.0))
-    d2 = ureal("d2", 0.0, range=(-1.0, 1.0))
-    h = 1 / (s ** 2 + 0.2 * s + 1)
-    g = (16 * d1 ** 5 - 20 * d1 ** 3 + 5 * d1) * h * (1 + 0.2 * d2)
-    exact = 1.2 * peak_gain(1.0, 0.2)
+    g, exact = chebyshev_t5()
     cold = flexsat.wcgain(g, branch=8)
     assert cold.certified and not cold.info["branched"]
     assert cold.lower == pytest.approx(exact, rel=1e-6)

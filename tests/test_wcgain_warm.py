@@ -65,50 +65,41 @@ def test_sweep_skips_certified_points_same_bounds(system, monkeypatch):
     assert not swept.info["uncovered"]  # the certified intervals cover [0, inf)
 
 
-def test_split_skipped_where_it_failed_nearby_same_bounds(monkeypatch):
+@pytest.fixture(scope="module")
+def chebyshev():
+    """The T5 Chebyshev system (its repeated d1's split scalars are conservative: every
+    point needs the full structure), its exact worst gain and its default wcgain."""
+    from test_wcgain_branch import chebyshev_t5
+
+    g, exact = chebyshev_t5()
+    return g, exact, flexsat.wcgain(g)
+
+
+def test_split_skipped_where_it_failed_nearby_same_bounds(chebyshev, monkeypatch):
     # a point skips the split-structure solve when the one last tried within 10 % in
-    # frequency did not prove the level: on T5(d1) (1 + 0.2 d2) / (s^2 + 0.2 s + 1) (the
-    # repeated d1's split scalars are conservative: every point needs the full
-    # structure) fewer split solves, the same certified bounds as trying it everywhere
-    # and the closed-form worst case 1.2 ||h||_inf as the lower bound
-    import control
-
-    from flexsat.uncertain import ureal
-    from test_wcgain_branch import peak_gain
-
-    s = control.tf("s")
-    d1 = ureal("d1", 0.0, range=(-1.0, 1.0))
-    d2 = ureal("d2", 0.0, range=(-1.0, 1.0))
-    g = (16 * d1 ** 5 - 20 * d1 ** 3 + 5 * d1) / (s ** 2 + 0.2 * s + 1) * (1 + 0.2 * d2)
-    skip = flexsat.wcgain(g)
+    # frequency did not prove the level: on T5(d1) (1 + 0.2 d2) / (s^2 + 0.2 s + 1)
+    # fewer split solves, the same certified bounds as trying it everywhere and the
+    # closed-form worst case 1.2 ||h||_inf as the lower bound
+    g, exact, skip = chebyshev
     monkeypatch.setattr(wg, "_SKIP_SPLIT", False)
     every = flexsat.wcgain(g)
     assert skip.certified and every.certified
     assert all(p["path"] == "full" for p in every.info["points"].values())
     assert skip.info["split_solves"] < every.info["split_solves"]
     assert skip.lower == pytest.approx(every.lower, rel=1e-9)
-    assert skip.lower == pytest.approx(1.2 * peak_gain(1.0, 0.2), rel=1e-6)
+    assert skip.lower == pytest.approx(exact, rel=1e-6)
     assert skip.upper == pytest.approx(every.upper, rel=1e-9)
 
 
-def test_full_solves_warm_from_cold_anchors_same_bounds(monkeypatch):
+def test_full_solves_warm_from_cold_anchors_same_bounds(chebyshev, monkeypatch):
     # full-structure solves start from the nearest cold-started one (an anchor), never
     # from a warm-started one: the same certified bounds as every solve cold (_ANCHOR 0),
     # the closed-form worst case as the lower bound, fewer cold solves than points
-    import control
-
-    from flexsat.uncertain import ureal
-    from test_wcgain_branch import peak_gain
-
-    s = control.tf("s")
-    d1 = ureal("d1", 0.0, range=(-1.0, 1.0))
-    d2 = ureal("d2", 0.0, range=(-1.0, 1.0))
-    g = (16 * d1 ** 5 - 20 * d1 ** 3 + 5 * d1) / (s ** 2 + 0.2 * s + 1) * (1 + 0.2 * d2)
-    anchored = flexsat.wcgain(g)
+    g, exact, anchored = chebyshev
     monkeypatch.setattr(wg, "_ANCHOR", 0.0)
     cold = flexsat.wcgain(g)
     assert anchored.certified and cold.certified
-    assert anchored.lower == pytest.approx(1.2 * peak_gain(1.0, 0.2), rel=1e-6)
+    assert anchored.lower == pytest.approx(exact, rel=1e-6)
     assert anchored.lower == pytest.approx(cold.lower, rel=1e-9)
     assert anchored.upper == pytest.approx(cold.upper, rel=1e-9)
     assert anchored.info["cold_full_solves"] < cold.info["cold_full_solves"]

@@ -299,6 +299,16 @@ _SWEEP = True
 _SHIFTS = (0.0, 1e-4, 1e-2, 0.1, 0.3)
 
 
+def _nearest(keys, w: float, radius: float = np.inf) -> float | None:
+    """Return the frequency of ``keys`` nearest ``w`` in log, closer than ``radius``."""
+    best, dist = None, radius
+    for k in keys:
+        d = abs(np.log(max(k, 1e-300) / max(w, 1e-300)))
+        if d < dist:
+            best, dist = k, d
+    return best
+
+
 def _interval(loop: _Loop, dmat: np.ndarray, gmat: np.ndarray, w0: float):
     """Widest certified interval around ``w0`` from ``(D + alpha I, G)``, ``alpha >= 0``.
 
@@ -670,10 +680,8 @@ def _wcgain(perf: _Perf, names, source, omega, tol, gap, seed, restarts, npts, m
 
     def nearest_split(w: float):
         """Return the split-structure solve at the evaluated frequency nearest ``w`` (log)."""
-        if not splits:
-            return None
-        near = min(splits, key=lambda w2: abs(np.log(max(w2, 1e-300) / max(w, 1e-300))))
-        return splits[near]
+        near = _nearest(splits, w)
+        return None if near is None else splits[near]
 
     def split_solve(w: float, mw: np.ndarray, b: float):
         """Split-structure scalings proving ``b`` at ``w``: ``(result, b(w) or None)``."""
@@ -710,8 +718,8 @@ def _wcgain(perf: _Perf, names, source, omega, tol, gap, seed, restarts, npts, m
         """Whether the split solve last tried near ``w`` (within ``_NEAR`` in log) failed."""
         if not _SKIP_SPLIT or w <= 0:
             return False
-        near = [w2 for w2 in split_proved if w2 > 0 and abs(np.log(w2 / w)) < _NEAR]
-        return bool(near) and not split_proved[min(near, key=lambda w2: abs(np.log(w2 / w)))]
+        near = _nearest(split_proved, w, _NEAR)
+        return near is not None and not split_proved[near]
 
     def full_solve(w: float, mw: np.ndarray, b: float):
         """Full-structure scalings at level ``b``: ``(result, b(w) or None)``.
@@ -727,9 +735,9 @@ def _wcgain(perf: _Perf, names, source, omega, tol, gap, seed, restarts, npts, m
 
         if _FULL_WARM:  # the previous full solve, whatever its start
             return solve(prev["full"])
-        near = [w2 for w2 in anchors if w > 0 and w2 > 0 and abs(np.log(w2 / w)) < _ANCHOR]
-        if near:
-            r, bw = solve(anchors[min(near, key=lambda w2: abs(np.log(w2 / w)))])
+        near = _nearest(anchors, w, _ANCHOR)
+        if near is not None:
+            r, bw = solve(anchors[near])
             if bw is not None and bw <= b:
                 return r, bw
         r, bw = solve(None)
