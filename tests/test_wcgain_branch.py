@@ -13,7 +13,7 @@ import numpy as np
 import pytest
 
 import flexsat
-import flexsat.robust.wcgain as wcgain_module
+import flexsat.robust._wcsweep as sweep_module
 from flexsat.robust._branch import recentred_matrices
 from flexsat.robust.wcgain import _Perf
 from flexsat.uncertain import ureal
@@ -73,15 +73,26 @@ def test_branch_and_bound_chebyshev_closed_form_and_sampling(monkeypatch):
     # scalings (T3 was used until the D,G solver's sinh G parametrisation, T4 until its
     # retempering at a tenth of the bound: each whole-box bound then came within the 3 %
     # gap of the exact gain, no branching needed). Since the full-structure solves start
-    # cold or from a cold-started neighbour (wcgain._FULL_WARM False) the whole box proves
-    # the 3 % level for T5 as well; the branch and bound is checked on the warm chain,
-    # where it is needed
+    # cold or from a cold-started neighbour (_wcsweep._FULL_WARM False) the whole box proves
+    # the 3 % level for T5 as well. The warm chain needed the branch and bound on one
+    # machine and not on another (rounding): the branch and bound is checked where the
+    # whole-box (and split) scalings are made to fail, near the peak at 1 rad/s, the
+    # solves themselves untouched
     g, exact = chebyshev_t5()
     cold = flexsat.wcgain(g, branch=8)
     assert cold.certified and not cold.info["branched"]
     assert cold.lower == pytest.approx(exact, rel=1e-6)
     assert exact <= cold.upper <= 1.05 * exact
-    monkeypatch.setattr(wcgain_module, "_FULL_WARM", True)
+    full, split = sweep_module.Sweep.full_solve, sweep_module.Sweep.split_solve
+
+    def failing(solve):
+        def wrapped(self, w, mw, b):
+            r, bw = solve(self, w, mw, b)
+            return (r, None) if 0.8 < w < 1.25 else (r, bw)
+        return wrapped
+
+    monkeypatch.setattr(sweep_module.Sweep, "full_solve", failing(full))
+    monkeypatch.setattr(sweep_module.Sweep, "split_solve", failing(split))
     plain = flexsat.wcgain(g)
     branched = flexsat.wcgain(g, branch=8)
     assert plain.certified and branched.certified

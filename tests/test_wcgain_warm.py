@@ -14,7 +14,7 @@ import numpy as np
 import pytest
 
 import flexsat
-import flexsat.robust.wcgain as wg
+import flexsat.robust._wcsweep as wg
 from test_wcgain import two_mode_system
 
 
@@ -124,3 +124,42 @@ def test_bad_parallel_arguments_fail_before_any_computation(system):
         flexsat.wcgain(system, client="tcp://127.0.0.1:1")
     with pytest.raises(ValueError, match="only one of"):
         flexsat.wcgain(system, workers=2, scheduler="tcp://127.0.0.1:1")
+
+
+def test_bands_same_result_on_dask_and_sampling(system):
+    # the initial grid in 3 bands, each swept on its own: on 2 Dask workers the serial
+    # result of the same bands, bound for bound and frequency for frequency; the bounds
+    # still hold against dense sampling of the box (independent of the certificates)
+    pytest.importorskip("distributed")
+    one = flexsat.wcgain(system, seed=3)
+    serial = flexsat.wcgain(system, seed=3, bands=3)
+    par = flexsat.wcgain(system, seed=3, bands=3, workers=2)
+    assert serial.info["bands"] == 3 and one.info["bands"] == 1
+    assert serial.certified and par.certified
+    assert par.lower == serial.lower and par.upper == serial.upper
+    assert np.array_equal(par.curves.omega, serial.curves.omega)
+    assert np.array_equal(par.curves.upper, serial.curves.upper)
+    assert par.info["intervals"] == serial.info["intervals"]
+    # the level is set from the same lower bound: the same gap is aimed at
+    assert serial.lower == one.lower
+    assert serial.upper <= 1.05 * serial.lower
+    names = [n for n, _ in system.blocks]
+    for d in itertools.product((-1.0, 0.0, 1.0), repeat=len(names)):
+        gam = flexsat.hinfnorm(system.substitute_normalized(dict(zip(names, d,
+                                                                     strict=True)))).gamma
+        assert gam <= serial.upper * (1 + 1e-9)
+
+
+def test_bands_closed_form(chebyshev):
+    # T5 Chebyshev case: the exact worst gain 1.2 ||h||_inf within the bounds of 4 bands
+    g, exact, _ = chebyshev
+    res = flexsat.wcgain(g, bands=4)
+    assert res.certified
+    assert res.lower == pytest.approx(exact, rel=1e-6)
+    assert exact <= res.upper <= 1.05 * exact
+
+
+def test_bad_bands_fail_before_any_computation(system):
+    for bad in (0, -2, 1.5, True):
+        with pytest.raises(ValueError, match="bands"):
+            flexsat.wcgain(system, bands=bad)

@@ -40,7 +40,7 @@ scalings) and the level raised to it.
 
 from __future__ import annotations
 
-from contextlib import nullcontext
+from contextlib import ExitStack, nullcontext
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -53,13 +53,13 @@ from flexsat.lti.norms import hinfnorm
 
 from ._analysis import _physical
 from ._blas import blas_threads
-from ._branch import Box, branch_and_bound, recentred_matrices
-from ._certificate import _certify_interval, _gap_point, _spot_check, _uncovered
+from ._branch import recentred_matrices
 from ._loop import _Loop
-from ._rank import reduce_repeated
-from ._skew import _beta_of, _scaled
+from ._skew import _scaled
+from ._wcsweep import _DC_BAND, Sweep, merge, sweep_band
+from ._wcsweep import bands as _bands
 from .robstab import _unpack
-from .ssv import MussvResult, mussv
+from .ssv import mussv
 
 __all__ = ["GainCurve", "WcgainResult", "wcgain"]
 
@@ -266,97 +266,12 @@ class _Perf:
         return float(hn.gamma), wp, grad
 
 
-# below this fraction of the smallest pole modulus, the certified DC point stands for the
-# frequencies between it and the intervals proven above (M(jw) = M(0) + O(w))
-_DC_BAND = 1e-8
-# quasi-Newton iterations of the first (rough) try at each frequency
-_ROUGH_ITERS = 15
-# split-structure solves start from the scalings of the nearest frequency evaluated (True)
-# or, as before, with a rough cold solve then from the previous full solve (False; kept
-# for the tests that compare the two)
-_NEIGHBOUR_WARM = True
-# full-structure solves start from the previous full solve (True, as before) or from the
-# nearest cold-started one within _ANCHOR in log frequency, cold where there is none or
-# where that warm solve fails (False). On spacecraft A's challenging loop the chain of
-# warm starts drifted into nearly singular scalings (an optimum at infinity in one
-# direction of a repeated block): the solves at 72-98 rad/s took 2-6 s and could not
-# prove the level at 78-85 rad/s (mu 1.2-1.7 after 800 iterations: 4 branched
-# frequencies, 80.43 rad/s alone 37-41 s). A cold solve proves it there in 1-6 s (mu
-# 0.945-0.98 at 10 frequencies), and a solve warm started from the previous point's cold
-# solve in 0.3-1.6 s (all 9 points of 74.6-89.8 rad/s; 9.4 s against 31.6 s cold)
-_FULL_WARM = False
-_ANCHOR = 0.3
-# a point skips the split solve when the split solve last tried near it (within _NEAR
-# in log frequency) did not prove the level (True), or tries it first everywhere (False,
-# as before): where the repeated blocks need their full scalings, each split solve
-# runs to convergence for nothing (spacecraft A: 72-105 rad/s)
-_SKIP_SPLIT = True
-_NEAR = 0.1
-# the initial grid evaluated point by point, skipping points already certified (True),
-# or evaluated whole before any certification (False, as before)
-_SWEEP = True
-# relative shifts ``alpha I`` tried on the normalised D scaling of a certificate
-_SHIFTS = (0.0, 1e-4, 1e-2, 0.1, 0.3)
-
-
-def _nearest(keys, w: float, radius: float = np.inf) -> float | None:
-    """Return the frequency of ``keys`` nearest ``w`` in log, closer than ``radius``."""
-    best, dist = None, radius
-    for k in keys:
-        d = abs(np.log(max(k, 1e-300) / max(w, 1e-300)))
-        if d < dist:
-            best, dist = k, d
-    return best
-
-
-def _interval(loop: _Loop, dmat: np.ndarray, gmat: np.ndarray, w0: float):
-    """Widest certified interval around ``w0`` from ``(D + alpha I, G)``, ``alpha >= 0``.
-
-    The scalings of the solver can be nearly singular (an optimum at infinity in one
-    direction of a repeated block): ``Phi`` is then negative by a hair and the
-    Hamiltonian test proves only a tiny interval. ``Phi`` is affine in ``D`` and
-    ``M^H E M - E`` is negative where the scaled ``M`` is small, so a few shifted
-    scalings are tried; each interval found is proven on its own (the same test), and
-    the widest is kept.
-    """
-    scale = np.linalg.norm(dmat, 2)
-    if not np.isfinite(scale) or scale == 0:
-        return (w0, w0)
-    dn, gn = dmat / scale, gmat / scale
-    best = (w0, w0)
-    for alpha in _SHIFTS:
-        dd = dn + alpha * np.eye(dn.shape[0])
-        lo, hi = _certify_interval(loop, dd, gn, 1.0, w0)
-        # (the spot check only shrinks an interval: one no wider than the best so far
-        # cannot be kept, and is not checked)
-        if hi > lo and _width(lo, hi, w0) > _width(*best, w0):
-            lo, hi = _spot_check(loop, dd, gn, 1.0, lo, hi, w0)
-        if _width(lo, hi, w0) > _width(*best, w0):
-            best = (lo, hi)
-        if best[0] == 0.0 and best[1] == np.inf:
-            break
-    return best
-
-
-def _covered_dc(gaps: list, dc_ok: bool, band: float) -> list:
-    """Drop a gap ``(0, e)`` with ``e <= band`` when ``w = 0`` itself is certified."""
-    if dc_ok:
-        gaps = [(lo, hi) for lo, hi in gaps if not (lo == 0.0 and hi <= band)]
-    return gaps
-
-
-def _width(lo: float, hi: float, w0: float) -> float:
-    if hi <= lo:
-        return 0.0
-    return np.log1p(hi / max(w0, 1e-300)) - np.log1p(lo / max(w0, 1e-300))
-
-
 # ---------------------------------------------------------------------------------------
 def wcgain(system: Any, *, omega: np.ndarray | None = None, inputs=None, outputs=None,
            tol: float = 1e-3, gap: float = 0.03, seed: int = 0, restarts: int = 6,
            npts: int = 60, max_points: int = 300, maxiter: int = 800,
            threads: int | None = 1, branch: int = 0, workers: int | None = None,
-           client: Any = None, scheduler: str | None = None) -> WcgainResult:
+           client: Any = None, scheduler: str | None = None, bands: int = 1) -> WcgainResult:
     """Worst-case H-infinity gain of an uncertain system over its parameter box.
 
     Parameters
@@ -407,6 +322,13 @@ def wcgain(system: Any, *, omega: np.ndarray | None = None, inputs=None, outputs
         Run them (and the second, shorter search) on this existing cluster instead.
     scheduler : str, optional
         Address of an existing Dask scheduler, connected for the main search.
+    bands : int
+        Contiguous frequency bands of the initial grid (equal numbers of points), each
+        swept on its own from a cold start at the common level and merged (their
+        certificates hold at the largest level of the bands), then the gaps filled. With
+        ``workers`` / ``client`` / ``scheduler`` the bands run as tasks of the cluster,
+        which stays open until they are done. The result depends on ``bands``, not on
+        where the bands run; 1: one sweep (the default).
 
     Returns
     -------
@@ -439,9 +361,11 @@ def wcgain(system: Any, *, omega: np.ndarray | None = None, inputs=None, outputs
     if not (0 < gap < 1):
         raise ValueError(f"gap: must lie in (0, 1), got {gap}")
     for label, val in (("restarts", restarts), ("npts", npts), ("max_points", max_points),
-                       ("maxiter", maxiter), ("branch", branch)):
+                       ("maxiter", maxiter), ("branch", branch), ("bands", bands)):
         if isinstance(val, bool) or not isinstance(val, int | np.integer) or val < 0:
             raise ValueError(f"{label}: expected a non-negative integer, got {val!r}")
+    if bands < 1:
+        raise ValueError(f"bands: expected a positive integer, got {bands!r}")
     from flexsat.tuning._parallel import check_parallel, engine
 
     check_parallel(workers, client, scheduler)
@@ -456,7 +380,7 @@ def wcgain(system: Any, *, omega: np.ndarray | None = None, inputs=None, outputs
     with blas_threads(threads):
         return _wcgain(_Perf(m, sizes, rows, cols), names, source, omega, tol, gap,
                        seed, restarts, npts, max_points, maxiter, branch, client,
-                       first_engine)
+                       first_engine, bands)
 
 
 def _grid(perf: _Perf, omega, npts: int) -> np.ndarray:
@@ -581,11 +505,11 @@ def _mu_start(perf: _Perf, w: float, beta: float, seed: int) -> np.ndarray | Non
 
 
 def _wcgain(perf: _Perf, names, source, omega, tol, gap, seed, restarts, npts, max_points,
-            maxiter, branch=0, client=None, first_engine=None) -> WcgainResult:
+            maxiter, branch=0, client=None, first_engine=None,
+            nbands: int = 1) -> WcgainResult:
     import time as _time
 
     t0 = _time.perf_counter()
-    nd = perf.nd
     n_par = len(perf.sizes)
     tol_h = 1e-7
     nominal, w_nom, _ = perf.gain(np.zeros(n_par), tol_h)
@@ -596,8 +520,24 @@ def _wcgain(perf: _Perf, names, source, omega, tol, gap, seed, restarts, npts, m
                             np.inf, curve, True, [], "nominal system is unstable: gain inf")
     rng = np.random.default_rng(seed)
     starts = _vertex_starts(perf, rng, restarts, tol_h)
-    with (first_engine() if first_engine is not None else nullcontext(client)) as first:
+    with ExitStack() as stack:
+        first = stack.enter_context(first_engine() if first_engine is not None else
+                                    nullcontext(client))
         lower, delta, w_crit = _search(perf, starts, tol_h, client=first)
+        if nbands == 1:  # the engine serves the bands too, else it is closed here
+            stack.close()
+            first = client
+        return _upper(perf, names, source, omega, tol, gap, seed, npts, max_points, maxiter,
+                      branch, client, nbands, first, stack, t0, nominal, lower, delta,
+                      w_crit, tol_h)
+
+
+def _upper(perf: _Perf, names, source, omega, tol, gap, seed, npts, max_points, maxiter,
+           branch, client, nbands, sweeper, stack, t0, nominal, lower, delta, w_crit,
+           tol_h) -> WcgainResult:
+    """Bound the gain from above, search again from below and build the result."""
+    import time as _time
+
     t_low = _time.perf_counter()
     if not np.isfinite(lower):  # a delta of the box destabilises: nothing to bound
         normalized = {nm: float(v) for nm, v in zip(names, delta, strict=True)}
@@ -612,293 +552,31 @@ def _wcgain(perf: _Perf, names, source, omega, tol, gap, seed, restarts, npts, m
     grid = _grid(perf, omega, npts)
     if np.isfinite(w_crit) and w_crit > 0:
         grid = np.union1d(grid, [w_crit])
-    evals: dict[float, tuple] = {}  # w -> (mussv result, b(w) of its scalings)
-    level = {"beta": max((1.0 + gap) * lower, 1e-300)}
-    unbounded = [False]
-
-    def beta_point(w: float, mw: np.ndarray, warm, nd=nd, blocks=perf.blocks,
-                   prove: bool = False):
-        """``b(w)``: mu solves at increasing b while mu > 1, then the scalings' value.
-
-        ``prove``: only whether the level holds matters (the DC point, certified for a band
-        below the first interval): a first solve that proves it with 5 % to spare ends the
-        search (its scalings' value, not refined).
-        """
-        b = level["beta"]
-        r = None
-        for k in range(40):
-            r = mussv(_scaled(mw, nd, b), blocks, tol=tol, maxiter=maxiter, lower=False,
-                      warm=warm, atol=0.95 if prove and k == 0 else 0.0, threads=None)
-            warm = r
-            if prove and k == 0 and r.upper <= 1.0:
-                bw = _beta_of(mw, nd, r.D, r.G)
-                if bw is not None and bw <= b:
-                    return r, bw
-            if r.upper <= 1.0:
-                break
-            b *= max(1.05, min(r.upper ** 2, 10.0))
-            if b > 1e12 * max(1.0, level["beta"]):
-                return r, np.inf
-        bw = _beta_of(mw, nd, r.D, r.G) if r.upper <= 1.0 else None
-        if bw is None:
-            return r, b
-        # refine at the scalings' own level: the solver may find better scalings there
-        for _ in range(3):
-            if bw <= 0:
-                break
-            r2 = mussv(_scaled(mw, nd, bw * (1 + tol)), blocks, tol=tol,
-                       maxiter=maxiter, lower=False, warm=r, threads=None)
-            if r2.upper > 1.0:
-                break
-            b2 = _beta_of(mw, nd, r2.D, r2.G)
-            if b2 is None or b2 >= bw * (1 - tol):
-                break
-            r, bw = r2, b2
-        return r, bw
-
-    def evaluate(ws) -> None:
-        """Certificates at each frequency: ``evals[w]`` = list of ``(result, b(w))``.
-
-        The structure with every repeated block split into independent scalars (a larger
-        set: its mu bounds the original's, and its diagonal scalings are valid for it) is
-        tried first: its scalings are well conditioned and vary smoothly with frequency,
-        so they prove wide intervals. The full-block scalings of the repeated blocks can
-        be tighter but tend to an optimum at infinity (one direction of ``D`` orthogonal
-        to ``M12(jw)`` at ``w`` only), which proves little beyond the point itself.
-
-        Each solve stops as soon as its bound proves the level (``atol``). The split
-        one starts from the split scalings of the nearest frequency evaluated so far (in
-        ``log w``; they vary slowly between neighbours), the full one from the previous
-        full solve.
-        """
-        ws = [float(w) for w in np.atleast_1d(ws) if float(w) not in evals]
-        if not ws:
-            return
-        ms = perf.resp(np.array(ws))
-        for w, mw in zip(ws, ms, strict=True):
-            evaluate_point(w, mw)
-
-    def nearest_split(w: float):
-        """Return the split-structure solve at the evaluated frequency nearest ``w`` (log)."""
-        near = _nearest(splits, w)
-        return None if near is None else splits[near]
-
-    def split_solve(w: float, mw: np.ndarray, b: float):
-        """Split-structure scalings proving ``b`` at ``w``: ``(result, b(w) or None)``."""
-        if _NEIGHBOUR_WARM:
-            warm = nearest_split(w)
-            plan = (((_ROUGH_ITERS, None), (maxiter, "rough")) if warm is None
-                    else ((maxiter, warm),))
-        else:  # a rough cold solve, then the full one from the previous full solve
-            plan = ((_ROUGH_ITERS, None), (maxiter, prev["split"]))
-        r = None
-        for iters, start in plan:
-            start = r if isinstance(start, str) else start  # "rough": from the first try
-            r = mussv(_scaled(mw, nd, b), split_blocks, tol=tol, maxiter=iters,
-                      lower=False, warm=start, atol=0.95, threads=None)
-            bw = _beta_of(mw, nd, r.D, r.G) if r.upper <= 1.0 else None
-            if bw is not None and bw <= b:
-                break
-        if iters == maxiter:
-            prev["split"] = r
-        return r, bw
-
-    def evaluate_point(w: float, mw: np.ndarray) -> None:
-        t_point = _time.perf_counter()
-        try:
-            _evaluate_point(w, mw)
-        finally:
-            points[w] = {"time_s": _time.perf_counter() - t_point,
-                         "path": ("branched" if w in branched else
-                                  "split" if len(evals.get(w, ())) and
-                                  evals[w][0][0] is splits.get(w) else "full"),
-                         "bound": float(evals[w][0][1]) if evals.get(w) else float("nan")}
-
-    def split_hopeless(w: float) -> bool:
-        """Whether the split solve last tried near ``w`` (within ``_NEAR`` in log) failed."""
-        if not _SKIP_SPLIT or w <= 0:
-            return False
-        near = _nearest(split_proved, w, _NEAR)
-        return near is not None and not split_proved[near]
-
-    def full_solve(w: float, mw: np.ndarray, b: float):
-        """Full-structure scalings at level ``b``: ``(result, b(w) or None)``.
-
-        Warm started from the nearest cold-started full solve within ``_ANCHOR`` (log
-        frequency), never from a warm-started one; cold where there is none, or where
-        the warm solve does not prove the level (that cold solve is then an anchor).
-        """
-        def solve(warm):
-            r = mussv(_scaled(mw, nd, b), perf.blocks, tol=tol, maxiter=maxiter,
-                      lower=False, warm=warm, atol=0.95, threads=None)
-            return r, (_beta_of(mw, nd, r.D, r.G) if r.upper <= 1.0 else None)
-
-        if _FULL_WARM:  # the previous full solve, whatever its start
-            return solve(prev["full"])
-        near = _nearest(anchors, w, _ANCHOR)
-        if near is not None:
-            r, bw = solve(anchors[near])
-            if bw is not None and bw <= b:
-                return r, bw
-        r, bw = solve(None)
-        anchors[w] = r
-        return r, bw
-
-    def _evaluate_point(w: float, mw: np.ndarray) -> None:
-        b = level["beta"]
-        cands = []
-        if split_blocks is not None and not split_hopeless(w):
-            r, bw = split_solve(w, mw, b)
-            splits[w] = r
-            split_proved[w] = bw is not None and bw <= b
-            if bw is not None:
-                cands.append((r, bw))
-        if not cands or cands[0][1] > b:
-            r, bw = full_solve(w, mw, b)
-            leaves = (branch_point(w, mw, r, b) if (bw is None or bw > b) and branch > 0
-                      else [])
-            if leaves is None:  # a sub-box centre is unstable: no finite bound
-                prev["full"] = r
-                unbounded[0] = True
-                evals[w] = [(r, np.inf)]
-                return
-            if leaves:
-                prev["full"] = r
-                branched[w] = leaves
-                bmax = max(lf.beta for lf in leaves)
-                if bmax > level["beta"]:
-                    level["beta"] = (1.0 + gap / 2) * bmax
-                evals[w] = sorted(cands + [(None, bmax)], key=lambda c: c[1])
-                return
-            if bw is None or bw > b:
-                r, bw = beta_point(w, mw, r)
-                if not np.isfinite(bw):
-                    unbounded[0] = True
-                elif bw > level["beta"]:
-                    level["beta"] = (1.0 + gap / 2) * bw
-            prev["full"] = r
-            cands.append((r, bw))
-        evals[w] = sorted(cands, key=lambda c: c[1])
-
-    branched: dict[float, list[Box]] = {}  # w -> sub-boxes of the branch and bound
-    points: dict[float, dict] = {}  # w -> time, path and bound of its evaluation
-    split_proved: dict[float, bool] = {}  # w -> whether its split solve proved the level
-    anchors: dict[float, MussvResult] = {}  # w -> its cold-started full solve
-
-    def branch_point(w: float, mw: np.ndarray, r0, b: float) -> list[Box] | None:
-        """Sub-boxes proving ``b`` at ``w``; ``[]`` when ``branch`` of them do not.
-
-        A partition that proves the level starts the next frequency's; one that does not
-        is dropped (the point then gets the whole box's own level, as without branching:
-        the own levels of the sub-boxes, from scalings optimised at ``b``, can be far
-        worse, and raising the level to them spoils every later point).
-        """
-        leaves = branch_and_bound(perf, w, mw, r0, b, branch, tol, maxiter,
-                                  start=prev["boxes"], history=prev["history"])
-        if leaves is not None and any(lf.beta is None or lf.beta > b for lf in leaves):
-            leaves = []
-        prev["boxes"] = leaves or None
-        return leaves
-
-    def branch_interval(w: float, beta: float) -> tuple[float, float]:
-        """Frequencies around ``w`` where every sub-box's scalings prove ``beta``."""
-        lo, hi = 0.0, np.inf
-        for lf in branched[w]:
-            if not (lf.beta is not None and np.isfinite(lf.beta) and lf.beta < beta):
-                return (w, w)
-            lo2, hi2 = _interval(lf.perf.scaled_loop(beta), lf.result.D, lf.result.G, w)
-            lo, hi = max(lo, lo2), min(hi, hi2)
-            if hi <= lo:
-                return (w, w)
-        return (lo, hi)
-
-    split_blocks = (None if np.all(perf.sizes == 1) else
-                    [[-1, 0]] * nd + [[perf.p, perf.p]])
-    prev: dict = {"split": None, "full": None, "boxes": None, "history": {}}
-    splits: dict[float, MussvResult] = {}  # w -> its split-structure solve (warm starts)
-    def dc_point():
-        """``b(0)`` on the exactly rank-reduced real problem (``robust._rank``).
-
-        ``M(0)`` is real and the block rows of the inertial channels vanish there: the
-        scalings of the full-size problem would have to be singular (as in `robstab`),
-        and the intervals certified from ``w > 0`` shrink towards 0 without reaching it.
-        The repeated real blocks are reduced (Sylvester's determinant identity), the
-        performance block kept whole; the performance rows are not touched by the
-        reduction, so ``S_b`` commutes with it.
-        """
-        m0 = perf.resp(0.0)[0].real
-        mr, sr = reduce_repeated(m0, perf.all_sizes, keep={len(perf.sizes)})
-        real = sr[:-1]
-        blocks = [[-int(k), 0] for k in real if k > 0] + [[perf.p, perf.p]]
-        r, bw = beta_point(0.0, mr.astype(complex), None, nd=int(real.sum()),
-                           blocks=blocks, prove=True)
-        if np.isfinite(bw) and bw > level["beta"]:
-            level["beta"] = (1.0 + gap / 2) * bw
-        return bw
-
+    opts = (tol, gap, maxiter, branch)
+    main = Sweep(perf, max((1.0 + gap) * lower, 1e-300), *opts)
     poles = np.abs(np.linalg.eigvals(perf.a)) if perf.a.size else np.zeros(0)
     dc_band = _DC_BAND * float(np.min(poles[poles > 0], initial=1.0))
-    b_dc = dc_point()
-    # certification of frequency intervals (at the level of the moment: an interval
-    # certified at a lower level stays valid at a higher one, Phi decreases in b)
-    intervals: dict[float, tuple[float, float, float]] = {}
-    loops: dict[float, _Loop] = {}
+    b_dc = main.dc_point()
+    # the initial grid, band by band (each band from a cold start at the level of the
+    # moment; on the cluster when there is one), then the gaps between the certificates
+    tasks = [(perf, band, main.beta, *opts) for band in _bands(grid, nbands)]
+    if sweeper is None or len(tasks) == 1:
+        parts = [sweep_band(*t) for t in tasks]
+    else:
+        from flexsat.tuning._parallel import map_ordered
 
-    def certify(w: float) -> None:
-        beta = level["beta"]
-        if beta not in loops:
-            loops[beta] = perf.scaled_loop(beta)
-        lo = hi = w
-        for r, bw in evals[w]:
-            if np.isfinite(bw) and bw < beta:
-                lo2, hi2 = (branch_interval(w, beta) if r is None else
-                            _interval(loops[beta], r.D, r.G, w))
-                if _width(lo2, hi2, w) > _width(lo, hi, w):
-                    lo, hi = lo2, hi2
-        intervals[w] = (lo, hi, beta)
-
-    def covered(w: float) -> bool:
-        return any(lo < w < hi for lo, hi, _ in intervals.values())
-
-    # the initial grid in increasing frequency, each point certified as it is evaluated:
-    # a point inside an interval already certified is skipped (its neighbour's scalings
-    # prove it; many grid points are pole frequencies close together)
-    if not _SWEEP:
-        evaluate(grid)
-    for w in grid if _SWEEP else ():
-        if covered(float(w)):
-            continue
-        evaluate([w])
-        if float(w) in evals and not unbounded[0]:
-            certify(float(w))
-    rounds = 0
-    n0 = len(evals)
-    while not unbounded[0]:
-        for w in sorted(evals):
-            if w in intervals and intervals[w][1] > intervals[w][0]:
-                continue  # certified at a lower level: still valid (Phi decreases in b)
-            if covered(w):
-                continue
-            certify(w)
-        # intervals certified at a lower level stay valid at a higher one
-        gaps = _covered_dc(_uncovered([(lo, hi) for lo, hi, _ in intervals.values()]),
-                           b_dc < level["beta"], dc_band)
-        if not gaps or len(evals) >= n0 + max_points or rounds > 60:
-            break
-        rounds += 1
-        new = [_gap_point(lo, hi) for lo, hi in gaps][: max(1, n0 + max_points - len(evals))]
-        new = [w for w in new if float(w) not in evals]
-        if not new:
-            break
-        evaluate(np.array(new))
+        parts = map_ordered(sweep_band, [(*t, 1) for t in tasks], client=sweeper)
+    merge(main, parts)
+    stack.close()  # (the embedded cluster, if any: the rest runs in this process)
+    rounds = main.close_gaps(b_dc, dc_band, max_points)
+    evals, intervals, branched = main.evals, main.intervals, main.branched
     t_up = _time.perf_counter()
     ws = np.array(sorted(evals))
     ups = np.array([evals[w][0][1] for w in ws])
-    gaps = _covered_dc(_uncovered([(lo, hi) for lo, hi, _ in intervals.values()]),
-                       b_dc < level["beta"], dc_band)
+    gaps = main.gaps(b_dc, dc_band)
     ws, ups = np.concatenate([[0.0], ws]), np.concatenate([[b_dc], ups])
-    certified = (not unbounded[0]) and not gaps
-    upper = level["beta"] if certified else np.inf
+    certified = (not main.unbounded) and not gaps
+    upper = main.beta if certified else np.inf
     # a second lower-bound search from the mu perturbation at the top frequencies
     if np.isfinite(lower) and ws.size:
         starts = [delta]
@@ -937,7 +615,7 @@ def _wcgain(perf: _Perf, names, source, omega, tol, gap, seed, restarts, npts, m
     if not np.isfinite(lower):
         msg.append("a parameter set of the box destabilises the system: the worst-case gain "
                    "is infinite")
-    elif unbounded[0]:
+    elif main.unbounded:
         msg.append("no finite level certified (mu of the Delta part reaches 1: robust "
                    "stability not proven on the box)")
     elif not certified:
@@ -948,8 +626,9 @@ def _wcgain(perf: _Perf, names, source, omega, tol, gap, seed, restarts, npts, m
         nominal=float(nominal), curves=GainCurve(ws, ups, lower_curve),
         certified=bool(certified), certified_intervals=[tuple(x) for x in merged],
         message="; ".join(msg),
-        info={"n_frequencies": len(evals), "rounds": rounds, "points": points,
-              "split_solves": len(split_proved), "cold_full_solves": len(anchors),
+        info={"n_frequencies": len(evals), "rounds": rounds, "points": main.points,
+              "split_solves": len(main.split_proved), "cold_full_solves": len(main.anchors),
+              "bands": len(tasks),
               "intervals": {w: v[:2] for w, v in intervals.items()}, "verified_gain": verified,
               "branched": {w: len(v) for w, v in branched.items()},
               "uncovered": gaps, "time_lower_s": t_low - t0, "time_upper_s": t_up - t_low,
