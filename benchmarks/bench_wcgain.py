@@ -45,6 +45,16 @@ only) -> 83.6 s, no branching; with split solves skipped next to a failed one, t
 point's first solve stopping once proven, the lower bound without a second eigen-
 decomposition per evaluation and 3 evaluations per local-search iteration: 73.3 s
 (other jobs on the machine), the same bounds [2.31728, 2.38680].
+
+Session 26, another machine (AMD EPYC, no AVX-512: OpenBLAS's Haswell kernels, the probe
+3.0-4.3 ms; 168 x 168 ``mussv`` cold start 1.98 s against 0.94-0.97 s before, same 170
+evaluations), where the challenging design itself differs (gamma 1.5334, the same code
+and package versions: rounding): [2.28632, 2.35414] in 97-125 s serially. The sweep is
+then split into bands (``bands=``, ``robust._wcsweep``) run as Dask tasks, each closing
+the gaps of its own share of the axis: 6 bands on 2 workers 82.6 s (bands 0.9-43.6 s
+each; the band holding the 72-116 rad/s points that need the full structure is the
+longest), 10 bands 106.9 s, 16 bands 96.8 s (each band starts cold: more work, 123-151 s
+of band time in all against about 100 s in one sweep).
 """
 
 from __future__ import annotations
@@ -54,6 +64,10 @@ import time
 from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
+
+
+# frequency bands of the parallel run (results depend on the bands, not on the workers)
+BANDS = 6
 
 
 def run() -> dict:
@@ -77,8 +91,10 @@ def run() -> dict:
     res = flexsat.wcgain((cl, blocks), **kw)
     t = time.perf_counter() - t0
     ratio = res.upper / res.lower if res.lower > 0 else float("inf")
-    # the lower bound's local searches on 2 workers of an embedded Dask cluster (the
-    # rest of the computation stays in this process): the same bounds
+    # the initial grid in BANDS contiguous bands swept independently, and the lower
+    # bound's local searches, on 2 workers of an embedded Dask cluster: the result of
+    # the same bands swept serially (the gap filling after the merge stays in this
+    # process)
     par = {}
     try:
         import distributed  # noqa: F401
@@ -86,11 +102,21 @@ def run() -> dict:
         par = {"skipped": "dask.distributed not installed"}
     else:
         t0 = time.perf_counter()
-        res2 = flexsat.wcgain((cl, blocks), workers=2, **kw)
+        res2 = flexsat.wcgain((cl, blocks), workers=2, bands=BANDS, **kw)
         t2 = time.perf_counter() - t0
-        par = {"time_s": round(t2, 3), "time_lower_s": round(res2.info["time_lower_s"], 3),
-               "identical": bool(res2.lower == res.lower and res2.upper == res.upper),
-               "meets_target": bool(t2 < 60.0 and ratio <= 1.05)}
+        t0 = time.perf_counter()
+        res1 = flexsat.wcgain((cl, blocks), bands=BANDS, **kw)
+        t1 = time.perf_counter() - t0
+        ratio2 = res2.upper / res2.lower if res2.lower > 0 else float("inf")
+        par = {"bands": BANDS, "time_s": round(t2, 3), "serial_time_s": round(t1, 3),
+               "speedup": round(t1 / t2, 3), "lower": res2.lower, "upper": res2.upper,
+               "time_lower_s": round(res2.info["time_lower_s"], 3),
+               "time_bands_s": round(res2.info["time_bands_s"], 3),
+               "band_times_s": [round(b[2], 2) for b in res2.info["bands"]],
+               "gap_points": len(res2.info["gap_points"]),
+               "identical": bool(res2.lower == res1.lower and res2.upper == res1.upper and
+                                 res2.info["intervals"] == res1.info["intervals"]),
+               "meets_target": bool(t2 < 60.0 and ratio2 <= 1.05)}
     return {"delta_size": sum(r for _, r in blocks), "parameters": len(blocks),
             "nominal": res.nominal, "design_gamma_check": design.gamma_check,
             "lower": res.lower, "upper": res.upper, "upper_over_lower": ratio,

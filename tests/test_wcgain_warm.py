@@ -134,7 +134,7 @@ def test_bands_same_result_on_dask_and_sampling(system):
     one = flexsat.wcgain(system, seed=3)
     serial = flexsat.wcgain(system, seed=3, bands=3)
     par = flexsat.wcgain(system, seed=3, bands=3, workers=2)
-    assert serial.info["bands"] == 3 and one.info["bands"] == 1
+    assert len(serial.info["bands"]) == 3 and len(one.info["bands"]) == 1
     assert serial.certified and par.certified
     assert par.lower == serial.lower and par.upper == serial.upper
     assert np.array_equal(par.curves.omega, serial.curves.omega)
@@ -163,3 +163,19 @@ def test_bad_bands_fail_before_any_computation(system):
     for bad in (0, -2, 1.5, True):
         with pytest.raises(ValueError, match="bands"):
             flexsat.wcgain(system, bands=bad)
+
+
+def test_band_segments_partition_the_frequency_axis():
+    # each band closes the gaps of its own share of [0, inf]: the shares tile the axis
+    # (geometric means between neighbouring bands' end points) and hold their points
+    from flexsat.robust._wcsweep import bands
+
+    grid = np.geomspace(0.01, 1e4, 37)[::-1]
+    split = bands(grid, 5)
+    assert sum(p.size for p, _ in split) == grid.size and len(split) == 5
+    assert split[0][1][0] == 0.0 and split[-1][1][1] == np.inf
+    for (p, (lo, hi)), (q, (lo2, _)) in zip(split[:-1], split[1:], strict=True):
+        assert hi == lo2 == pytest.approx(np.sqrt(p[-1] * q[0]), rel=1e-12)
+    for p, (lo, hi) in split:
+        assert np.all((p > lo) & (p < hi)) and np.all(np.diff(p) > 0)
+    assert len(bands(grid[:3], 8)) == 3  # never more bands than points

@@ -151,6 +151,10 @@ class Sweep:
         self.split_blocks = (None if np.all(perf.sizes == 1) else
                              [[-1, 0]] * perf.nd + [[perf.p, perf.p]])
         self._loops: dict[float, _Loop] = {}
+        self.band: tuple[float, float, float] | None = None  # (w_min, w_max, time_s)
+        self.time_certify = 0.0  # time (s) of the interval certificates
+        self.gap_points: list[float] = []  # frequencies added to close the gaps
+        self.rounds = 0  # rounds of gap filling
 
     def __getstate__(self) -> dict:
         # the scaled loops are a cache (rebuilt on demand), not shipped between processes
@@ -391,6 +395,7 @@ class Sweep:
         An interval certified at a lower level stays valid at a higher one (``Phi``
         decreases in ``b``).
         """
+        t0 = _time.perf_counter()
         beta = self.beta
         if beta not in self._loops:
             self._loops[beta] = self.perf.scaled_loop(beta)
@@ -402,6 +407,7 @@ class Sweep:
                 if _width(lo2, hi2, w) > _width(lo, hi, w):
                     lo, hi = lo2, hi2
         self.intervals[w] = (lo, hi, beta)
+        self.time_certify += _time.perf_counter() - t0
 
     def covered(self, w: float) -> bool:
         return any(lo < w < hi for lo, hi, _ in self.intervals.values())
@@ -427,14 +433,17 @@ class Sweep:
         return _covered_dc(_uncovered([(lo, hi) for lo, hi, _ in self.intervals.values()]),
                            b_dc < self.beta, dc_band)
 
-    def close_gaps(self, b_dc: float, dc_band: float, max_points: int) -> int:
+    def close_gaps(self, b_dc: float, dc_band: float, max_points: int,
+                   segment: tuple[float, float] = (0.0, np.inf)) -> int:
         """Certify every point, then add points in the gaps until none is left.
 
-        At most ``max_points`` frequencies are added, in at most 61 rounds; returns the
-        number of rounds.
+        Only the gaps inside ``segment`` count (a band's share of ``[0, inf]``). At most
+        ``max_points`` frequencies are added, in at most 61 rounds; returns the number of
+        rounds.
         """
         rounds = 0
         n0 = len(self.evals)
+        a, b = segment
         while not self.unbounded:
             for w in sorted(self.evals):
                 if w in self.intervals and self.intervals[w][1] > self.intervals[w][0]:
@@ -442,7 +451,8 @@ class Sweep:
                 if self.covered(w):
                     continue
                 self.certify(w)
-            gaps = self.gaps(b_dc, dc_band)
+            gaps = [(max(lo, a), min(hi, b)) for lo, hi in self.gaps(b_dc, dc_band)
+                    if min(hi, b) > max(lo, a)]
             if not gaps or len(self.evals) >= n0 + max_points or rounds > 60:
                 break
             rounds += 1
@@ -451,26 +461,42 @@ class Sweep:
             new = [w for w in new if float(w) not in self.evals]
             if not new:
                 break
+            self.gap_points.extend(float(w) for w in new)
             self.evaluate(np.array(new))
+        self.rounds += rounds
         return rounds
 
 
-def bands(grid: np.ndarray, count: int) -> list[np.ndarray]:
-    """Split the sorted ``grid`` into ``count`` contiguous bands of equal size (at most)."""
+def bands(grid: np.ndarray, count: int) -> list[tuple[np.ndarray, tuple[float, float]]]:
+    """Split the sorted ``grid`` into ``count`` contiguous bands of equal size (at most).
+
+    Returns ``(points, segment)`` per band: the band's grid points and its share of
+    ``[0, inf]`` (bounded by the geometric means of the neighbouring bands' end points),
+    where it closes the gaps between its certificates.
+    """
     grid = np.sort(np.asarray(grid, dtype=float))
     count = max(1, min(int(count), grid.size))
-    return [b for b in np.array_split(grid, count) if b.size]
+    parts = [b for b in np.array_split(grid, count) if b.size]
+    cuts = ([0.0] + [float(np.sqrt(p[-1] * q[0])) for p, q in zip(parts[:-1], parts[1:],
+                                                                  strict=True)] + [np.inf])
+    return [(p, (cuts[k], cuts[k + 1])) for k, p in enumerate(parts)]
 
 
 def sweep_band(perf, grid: np.ndarray, beta: float, tol: float, gap: float, maxiter: int,
-               branch: int, threads: int | None = None) -> Sweep:
+               branch: int, gaps: tuple | None = None, threads: int | None = None) -> Sweep:
     """Sweep one band from a cold start at level ``beta`` (a Dask task): its state.
 
-    ``threads``: BLAS threads (None: as set).
+    ``gaps``: ``(b_dc, dc_band, max_points, segment)``, then the gaps inside ``segment``
+    are closed as well (:meth:`Sweep.close_gaps`); ``threads``: BLAS threads (None: as
+    set).
     """
+    t0 = _time.perf_counter()
     sweep = Sweep(perf, beta, tol, gap, maxiter, branch)
     with blas_threads(threads):
         sweep.sweep(grid)
+        if gaps is not None:
+            sweep.close_gaps(*gaps)
+    sweep.band = (float(np.min(grid)), float(np.max(grid)), _time.perf_counter() - t0)
     return sweep
 
 
@@ -487,4 +513,7 @@ def merge(main: Sweep, parts: list[Sweep]) -> Sweep:
                      "splits"):
             getattr(main, name).update(getattr(part, name))
         main.prev = part.prev
+        main.time_certify += part.time_certify
+        main.gap_points.extend(part.gap_points)
+        main.rounds += part.rounds
     return main

@@ -111,7 +111,11 @@ class WcgainResult:
         ``"full"``: of the structure itself, ``"branched"``: sub-boxes) and its bound;
         ``intervals`` the interval certified from each (where the time goes, and why);
         ``split_solves`` the number of split-structure solves tried,
-        ``cold_full_solves`` of full-structure ones started cold.
+        ``cold_full_solves`` of full-structure ones started cold; ``bands`` the
+        ``(w_min, w_max, time_s)`` of each band of the initial grid (``bands=``),
+        ``time_bands_s`` the wall time of the bands, ``time_certify_s`` the time of the
+        interval certificates (summed over the bands), ``gap_points`` the frequencies
+        added to close the gaps between certificates.
     """
 
     lower: float
@@ -559,7 +563,11 @@ def _upper(perf: _Perf, names, source, omega, tol, gap, seed, npts, max_points, 
     b_dc = main.dc_point()
     # the initial grid, band by band (each band from a cold start at the level of the
     # moment; on the cluster when there is one), then the gaps between the certificates
-    tasks = [(perf, band, main.beta, *opts) for band in _bands(grid, nbands)]
+    split = _bands(grid, nbands)
+    # (one band: the gaps are closed after the merge, as by a single sweep)
+    tasks = [(perf, pts, main.beta, *opts,
+              None if len(split) == 1 else (b_dc, dc_band, max_points, seg))
+             for pts, seg in split]
     if sweeper is None or len(tasks) == 1:
         parts = [sweep_band(*t) for t in tasks]
     else:
@@ -567,8 +575,10 @@ def _upper(perf: _Perf, names, source, omega, tol, gap, seed, npts, max_points, 
 
         parts = map_ordered(sweep_band, [(*t, 1) for t in tasks], client=sweeper)
     merge(main, parts)
+    t_bands = _time.perf_counter()
     stack.close()  # (the embedded cluster, if any: the rest runs in this process)
-    rounds = main.close_gaps(b_dc, dc_band, max_points)
+    main.close_gaps(b_dc, dc_band, max_points)
+    rounds = main.rounds
     evals, intervals, branched = main.evals, main.intervals, main.branched
     t_up = _time.perf_counter()
     ws = np.array(sorted(evals))
@@ -628,10 +638,12 @@ def _upper(perf: _Perf, names, source, omega, tol, gap, seed, npts, max_points, 
         message="; ".join(msg),
         info={"n_frequencies": len(evals), "rounds": rounds, "points": main.points,
               "split_solves": len(main.split_proved), "cold_full_solves": len(main.anchors),
-              "bands": len(tasks),
+              "bands": [part.band for part in parts],
               "intervals": {w: v[:2] for w, v in intervals.items()}, "verified_gain": verified,
               "branched": {w: len(v) for w, v in branched.items()},
               "uncovered": gaps, "time_lower_s": t_low - t0, "time_upper_s": t_up - t_low,
+              "time_bands_s": t_bands - t_low, "time_certify_s": main.time_certify,
+              "gap_points": main.gap_points,
               "time_s": _time.perf_counter() - t0})
 
 
