@@ -531,15 +531,21 @@ def _wcgain(perf: _Perf, names, source, omega, tol, gap, seed, restarts, npts, m
         if nbands == 1:  # the engine serves the bands too, else it is closed here
             stack.close()
             first = client
-        return _upper(perf, names, source, omega, tol, gap, seed, npts, max_points, maxiter,
-                      branch, client, nbands, first, stack, t0, nominal, lower, delta,
-                      w_crit, tol_h)
+        return _upper(perf, names=names, source=source, omega=omega, tol=tol, gap=gap,
+                      seed=seed, npts=npts, max_points=max_points, maxiter=maxiter,
+                      branch=branch, client=client, nbands=nbands, sweeper=first,
+                      stack=stack, t0=t0, nominal=nominal, lower=lower, delta=delta,
+                      w_crit=w_crit, tol_h=tol_h)
 
 
-def _upper(perf: _Perf, names, source, omega, tol, gap, seed, npts, max_points, maxiter,
+def _upper(perf: _Perf, *, names, source, omega, tol, gap, seed, npts, max_points, maxiter,
            branch, client, nbands, sweeper, stack, t0, nominal, lower, delta, w_crit,
            tol_h) -> WcgainResult:
-    """Bound the gain from above, search again from below and build the result."""
+    """Bound the gain from above, search again from below and build the result.
+
+    ``sweeper``: the Dask client the bands run on (None: in this process); ``stack``
+    holds the engine of the lower bound's search, closed once the bands are done.
+    """
     import time as _time
 
     t_low = _time.perf_counter()
