@@ -174,7 +174,7 @@ def test_band_segments_partition_the_frequency_axis():
     split = bands(grid, 5)
     assert sum(p.size for p, _ in split) == grid.size and len(split) == 5
     assert split[0][1][0] == 0.0 and split[-1][1][1] == np.inf
-    for (p, (lo, hi)), (q, (lo2, _)) in zip(split[:-1], split[1:], strict=True):
+    for (p, (_, hi)), (q, (lo2, _)) in zip(split[:-1], split[1:], strict=True):
         assert hi == lo2 == pytest.approx(np.sqrt(p[-1] * q[0]), rel=1e-12)
     for p, (lo, hi) in split:
         assert np.all((p > lo) & (p < hi)) and np.all(np.diff(p) > 0)

@@ -105,28 +105,31 @@ def test_campaign_figures_from_the_result_alone(pieces, tmp_path):
 
 
 
-def test_study_field_wcgain_branch_reaches_wcgain(pieces, monkeypatch):
-    # [robustness] wcgain_branch: validated (>= 0, default 0) and passed as wcgain's
-    # branch by the study's worst-case gains step
+def test_study_fields_wcgain_branch_and_bands_reach_wcgain(pieces, monkeypatch):
+    # [robustness] wcgain_branch / wcgain_bands: validated (>= 0 / >= 1, defaults 0 / 1)
+    # and passed as wcgain's branch / bands by the study's worst-case gains step
     import flexsat.robust.wcgain as wg
     from flexsat.aocs.study_config import RobustnessConfig, StudyError, validate_study
     from flexsat.aocs.worst_case_gains import study_channel_gains
 
-    assert RobustnessConfig().wcgain_branch == 0
+    assert RobustnessConfig().wcgain_branch == 0 and RobustnessConfig().wcgain_bands == 1
     base = {"nominal": {"bandwidth": [0.1, 0.1, 0.1], "order": 2}}
     with pytest.raises(StudyError, match="wcgain_branch"):
         validate_study({**base, "robustness": {"wcgain_branch": -1}})
+    with pytest.raises(StudyError, match="wcgain_bands"):
+        validate_study({**base, "robustness": {"wcgain_bands": 0}})
     config = validate_study({**base, "robustness": {"worst_case_gains": True,
-                                                     "wcgain_branch": 3}})
+                                                     "wcgain_branch": 3,
+                                                     "wcgain_bands": 2}})
     seen = []
     real = wg.wcgain
 
     def spy(*args, **kwargs):
-        seen.append(kwargs.get("branch"))
+        seen.append((kwargs.get("branch"), kwargs.get("bands")))
         return real(*args, **kwargs)
 
     monkeypatch.setattr(wg, "wcgain", spy)
     perf = study_channel_gains(pieces, "d", config.robustness)["performance"]
-    assert seen == [3]
+    assert seen == [(3, 2)]
     assert perf["certified"] and perf["nominal"] <= perf["lower"] <= perf["upper"] <= \
         1.05 * perf["lower"]

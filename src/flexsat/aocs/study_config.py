@@ -161,6 +161,10 @@ class RobustnessConfig(_Strict):
         sub-boxes of the parameter box per frequency in its branch and bound, >= 0 (0:
         none). Tightens the upper bound where the scalings of the whole box are
         conservative (spacecraft A's challenging loop: upper / lower 1.03 with 16, 67 without).
+    wcgain_bands : int
+        ``bands`` of `flexsat.wcgain` for those worst-case gains, >= 1: the frequency
+        sweep in this many bands, run on the study's cluster when it has one (the result
+        depends on the bands, not on the workers; 1: one sweep).
     box_scale : float
         Scale of the uncertainty box analysed, > 0: parameters range over ``nominal +-
         box_scale * radius`` (1: the description's box). A value above 1 widens the box
@@ -184,6 +188,7 @@ class RobustnessConfig(_Strict):
     box_scale: Annotated[float, Field(gt=0.0, le=100.0)] = 1.0
     worst_case_gains: bool = False
     wcgain_branch: Annotated[int, Field(ge=0)] = 0
+    wcgain_bands: Annotated[int, Field(ge=1, le=64)] = 1
     widen_box: bool = False
     widen_factor: Annotated[float, Field(gt=1.0, le=2.0)] = 1.05
 

@@ -55,7 +55,7 @@ def worst_case_channel_gains(result_or_pieces: Any, design: str | None = None, *
         parameters are normalised to the widened box, their physical values are exact).
     **options
         Passed to `flexsat.wcgain` (``tol``, ``gap``, ``npts``, ``max_points``, ``seed``,
-        ``branch``, ``workers``, ``client``, ``scheduler``).
+        ``branch``, ``bands``, ``workers``, ``client``, ``scheduler``).
 
     Returns
     -------
@@ -122,10 +122,10 @@ def study_channel_gains(pieces: dict, design: str, robustness: Any,
     design : str
         Name of the design (reported).
     robustness : RobustnessConfig
-        The study's ``[robustness]`` table: ``box_scale`` and ``wcgain_branch`` (the
-        ``branch`` of `flexsat.wcgain`) are used.
+        The study's ``[robustness]`` table: ``box_scale``, ``wcgain_branch`` and
+        ``wcgain_bands`` (the ``branch`` and ``bands`` of `flexsat.wcgain`) are used.
     client : dask.distributed.Client, optional
-        The study's cluster: the lower bounds' local searches run on it.
+        The study's cluster: the lower bounds' local searches (and the bands) run on it.
 
     Returns
     -------
@@ -133,7 +133,8 @@ def study_channel_gains(pieces: dict, design: str, robustness: Any,
         As :func:`worst_case_channel_gains`.
     """
     return worst_case_channel_gains(pieces, design, box_scale=robustness.box_scale,
-                                    branch=robustness.wcgain_branch, client=client)
+                                    branch=robustness.wcgain_branch,
+                                    bands=robustness.wcgain_bands, client=client)
 
 
 def _plain(entry: dict) -> dict:
