@@ -67,7 +67,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 
 
 # frequency bands of the parallel run (results depend on the bands, not on the workers)
-BANDS = 6
+BANDS = 8
 
 
 def run() -> dict:

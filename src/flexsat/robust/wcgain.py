@@ -579,7 +579,14 @@ def _upper(perf: _Perf, *, names, source, omega, tol, gap, seed, npts, max_point
     else:
         from flexsat.tuning._parallel import map_ordered
 
-        parts = map_ordered(sweep_band, [(*t, 1) for t in tasks], client=sweeper)
+        # the bands nearest the worst case's peak first: the level is tightest there and
+        # their points cost the most (spacecraft A: the band of 58-116 rad/s, peak at
+        # 98 rad/s, took 28-44 s of the 67 s of 6 bands); the order changes only when
+        # each band runs, not its result (merged in band order)
+        order = sorted(range(len(tasks)), key=lambda k: _log_distance(split[k][1], w_crit))
+        done = map_ordered(sweep_band, [(*tasks[k], 1) for k in order], client=sweeper)
+        parts = [part for _, part in sorted(zip(order, done, strict=True),
+                                            key=lambda kp: kp[0])]
     merge(main, parts)
     t_bands = _time.perf_counter()
     stack.close()  # (the embedded cluster, if any: the rest runs in this process)
@@ -651,6 +658,17 @@ def _upper(perf: _Perf, *, names, source, omega, tol, gap, seed, npts, max_point
               "time_bands_s": t_bands - t_low, "time_certify_s": main.time_certify,
               "gap_points": main.gap_points,
               "time_s": _time.perf_counter() - t0})
+
+
+def _log_distance(segment: tuple[float, float], w: float) -> float:
+    """Distance in ``log`` frequency from ``w`` to ``segment`` (0 inside; inf if no ``w``)."""
+    lo, hi = segment
+    if not (np.isfinite(w) and w > 0):
+        return np.inf
+    if lo <= w <= hi:
+        return 0.0
+    edge = lo if w < lo else hi
+    return abs(np.log(w / edge)) if edge > 0 else np.inf
 
 
 def _abscissa(perf: _Perf, delta: np.ndarray) -> float:
