@@ -54,7 +54,9 @@ then split into bands (``bands=``, ``robust._wcsweep``) run as Dask tasks, each 
 the gaps of its own share of the axis: 6 bands on 2 workers 82.6 s (bands 0.9-43.6 s
 each; the band holding the 72-116 rad/s points that need the full structure is the
 longest), 10 bands 106.9 s, 16 bands 96.8 s (each band starts cold: more work, 123-151 s
-of band time in all against about 100 s in one sweep).
+of band time in all against about 100 s in one sweep). With the bands nearest the worst
+case's peak submitted first, 8 bands on 2 workers: 78.6 s (bands 62.4 s, 106.5 s of band
+time, the longest 38.3 s). The machine's speed varies by 25 % between runs.
 """
 
 from __future__ import annotations

@@ -179,3 +179,14 @@ def test_band_segments_partition_the_frequency_axis():
     for p, (lo, hi) in split:
         assert np.all((p > lo) & (p < hi)) and np.all(np.diff(p) > 0)
     assert len(bands(grid[:3], 8)) == 3  # never more bands than points
+
+
+def test_log_distance_orders_bands_by_the_peak():
+    # the bands nearest the worst case's peak run first on a cluster
+    from flexsat.robust.wcgain import _log_distance
+
+    assert _log_distance((10.0, 100.0), 50.0) == 0.0
+    assert _log_distance((10.0, 100.0), 1.0) == pytest.approx(np.log(10.0))
+    assert _log_distance((10.0, np.inf), 1e4) == 0.0
+    assert _log_distance((0.0, 10.0), 1e3) == pytest.approx(np.log(100.0))
+    assert _log_distance((1.0, 2.0), np.nan) == np.inf
