@@ -328,11 +328,13 @@ def wcgain(system: Any, *, omega: np.ndarray | None = None, inputs=None, outputs
         Address of an existing Dask scheduler, connected for the main search.
     bands : int
         Contiguous frequency bands of the initial grid (equal numbers of points), each
-        swept on its own from a cold start at the common level and merged (their
-        certificates hold at the largest level of the bands), then the gaps filled. With
-        ``workers`` / ``client`` / ``scheduler`` the bands run as tasks of the cluster,
-        which stays open until they are done. The result depends on ``bands``, not on
-        where the bands run; 1: one sweep (the default).
+        swept on its own from a cold start at the common level, closing the gaps between
+        its certificates in its share of the frequency axis (``max_points`` per band),
+        then merged (a certificate at one band's level holds at the largest level of the
+        bands) and what is left closed in this process. With ``workers`` / ``client`` /
+        ``scheduler`` the bands run as tasks of the cluster, nearest the worst case's
+        peak first, and the cluster stays open until they are done. The result depends
+        on ``bands``, not on where the bands run; 1: one sweep (the default).
 
     Returns
     -------
