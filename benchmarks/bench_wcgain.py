@@ -56,7 +56,13 @@ each; the band holding the 72-116 rad/s points that need the full structure is t
 longest), 10 bands 106.9 s, 16 bands 96.8 s (each band starts cold: more work, 123-151 s
 of band time in all against about 100 s in one sweep). With the bands nearest the worst
 case's peak submitted first, 8 bands on 2 workers: 78.6 s (bands 62.4 s, 106.5 s of band
-time, the longest 38.3 s). The machine's speed varies by 25 % between runs.
+time, the longest 38.3 s), in ``make bench`` 87.3 s against 101.7 s for the same 8
+bands serially (128.7 s of band time: every band starts cold); 2 bands 70.1-70.4 s
+(55.7-56.2 s for 97-99 s of band time, 53 s / 44-46 s: balanced), 3 bands 74.3 s. The
+interval certificates try the shifted scalings only where the unshifted ones prove a
+tiny interval (they never won on this loop: 113 of 113 certificates): certificates
+17.4 -> 12.0 s in one sweep, the same 114 frequencies and bounds. The machine's speed
+varies by 25 % between runs.
 """
 
 from __future__ import annotations
@@ -69,7 +75,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 
 
 # frequency bands of the parallel run (results depend on the bands, not on the workers)
-BANDS = 8
+BANDS = 2
 
 
 def run() -> dict:

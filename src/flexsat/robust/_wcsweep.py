@@ -57,6 +57,10 @@ _NEAR = 0.1
 _SWEEP = True
 # relative shifts ``alpha I`` tried on the normalised D scaling of a certificate
 _SHIFTS = (0.0, 1e-4, 1e-2, 0.1, 0.3)
+# ... only where the unshifted scalings prove less than this width (``_width``, about a
+# relative width): on spacecraft A's challenging loop the unshifted interval was the
+# widest at all 113 certificates, and the 4 shifts took 9 of the certificates' 17 s
+_SHIFT_BELOW = 0.01
 
 
 def _nearest(keys, w: float, radius: float = np.inf) -> float | None:
@@ -75,9 +79,9 @@ def _interval(loop: _Loop, dmat: np.ndarray, gmat: np.ndarray, w0: float):
     The scalings of the solver can be nearly singular (an optimum at infinity in one
     direction of a repeated block): ``Phi`` is then negative by a hair and the
     Hamiltonian test proves only a tiny interval. ``Phi`` is affine in ``D`` and
-    ``M^H E M - E`` is negative where the scaled ``M`` is small, so a few shifted
-    scalings are tried; each interval found is proven on its own (the same test), and
-    the widest is kept.
+    ``M^H E M - E`` is negative where the scaled ``M`` is small, so where the unshifted
+    interval is that small (below ``_SHIFT_BELOW``) a few shifted scalings are tried;
+    each interval found is proven on its own (the same test), and the widest is kept.
     """
     scale = np.linalg.norm(dmat, 2)
     if not np.isfinite(scale) or scale == 0:
@@ -95,6 +99,8 @@ def _interval(loop: _Loop, dmat: np.ndarray, gmat: np.ndarray, w0: float):
             best = (lo, hi)
         if best[0] == 0.0 and best[1] == np.inf:
             break
+        if alpha == 0.0 and _width(*best, w0) >= _SHIFT_BELOW:
+            break  # not the tiny interval of nearly singular scalings
     return best
 
 
