@@ -58,7 +58,9 @@ of band time in all against about 100 s in one sweep). With the bands nearest th
 case's peak submitted first, 8 bands on 2 workers: 78.6 s (bands 62.4 s, 106.5 s of band
 time, the longest 38.3 s), in ``make bench`` 87.3 s against 101.7 s for the same 8
 bands serially (128.7 s of band time: every band starts cold); 2 bands 70.1-70.4 s
-(55.7-56.2 s for 97-99 s of band time, 53 s / 44-46 s: balanced), 3 bands 74.3 s. The
+(55.7-56.2 s for 97-99 s of band time, 53 s / 44-46 s: balanced) on the cached loop, but
+90.6 s in ``make bench`` (bands 59.4 / 71.4 s; one sweep 91.4 s, the 2 bands serially
+114.9 s), 3 bands 74.3 s. The
 interval certificates try the shifted scalings only where the unshifted ones prove a
 tiny interval (they never won on this loop: 113 of 113 certificates): certificates
 17.4 -> 12.0 s in one sweep, the same 114 frequencies and bounds. The machine's speed
