@@ -572,6 +572,7 @@ def _upper(perf: _Perf, *, names, source, omega, tol, gap, seed, npts, max_point
     # the initial grid, band by band (each band from a cold start at the level of the
     # moment; on the cluster when there is one), then the gaps between the certificates
     split = _bands(grid, nbands)
+    t_bands0 = _time.perf_counter()
     # (one band: the gaps are closed after the merge, as by a single sweep)
     tasks = [(perf, pts, main.beta, *opts,
               None if len(split) == 1 else (b_dc, dc_band, max_points, seg))
@@ -587,8 +588,9 @@ def _upper(perf: _Perf, *, names, source, omega, tol, gap, seed, npts, max_point
         # each band runs, not its result (merged in band order)
         order = sorted(range(len(tasks)), key=lambda k: _log_distance(split[k][1], w_crit))
         done = map_ordered(sweep_band, [(*tasks[k], 1) for k in order], client=sweeper)
-        parts = [part for _, part in sorted(zip(order, done, strict=True),
-                                            key=lambda kp: kp[0])]
+        parts = [None] * len(tasks)
+        for k, part in zip(order, done, strict=True):
+            parts[k] = part
     merge(main, parts)
     t_bands = _time.perf_counter()
     stack.close()  # (the embedded cluster, if any: the rest runs in this process)
@@ -657,7 +659,7 @@ def _upper(perf: _Perf, *, names, source, omega, tol, gap, seed, npts, max_point
               "intervals": {w: v[:2] for w, v in intervals.items()}, "verified_gain": verified,
               "branched": {w: len(v) for w, v in branched.items()},
               "uncovered": gaps, "time_lower_s": t_low - t0, "time_upper_s": t_up - t_low,
-              "time_bands_s": t_bands - t_low, "time_certify_s": main.time_certify,
+              "time_bands_s": t_bands - t_bands0, "time_certify_s": main.time_certify,
               "gap_points": main.gap_points,
               "time_s": _time.perf_counter() - t0})
 
