@@ -73,11 +73,11 @@ def test_branch_and_bound_chebyshev_closed_form_and_sampling(monkeypatch):
     # scalings (T3 was used until the D,G solver's sinh G parametrisation, T4 until its
     # retempering at a tenth of the bound: each whole-box bound then came within the 3 %
     # gap of the exact gain, no branching needed). Since the full-structure solves start
-    # cold or from a cold-started neighbour (_wcsweep._FULL_WARM False) the whole box proves
-    # the 3 % level for T5 as well. The warm chain needed the branch and bound on one
-    # machine and not on another (rounding): the branch and bound is checked where the
-    # whole-box (and split) scalings are made to fail, near the peak at 1 rad/s, the
-    # solves themselves untouched
+    # cold or from a cold-started neighbour (stop 25) the whole box proves the 3 % level
+    # for T5 as well. The old warm chain needed the branch and bound on one machine and
+    # not on another (rounding): the branch and bound is checked where the whole-box
+    # (and split) scalings are made to fail, near the peak at 1 rad/s, the solves
+    # themselves untouched
     g, exact = chebyshev_t5()
     cold = flexsat.wcgain(g, branch=8)
     assert cold.certified and not cold.info["branched"]

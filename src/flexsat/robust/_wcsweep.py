@@ -35,16 +35,15 @@ _ROUGH_ITERS = 15
 # or, as before, with a rough cold solve then from the previous full solve (False; kept
 # for the tests that compare the two)
 _NEIGHBOUR_WARM = True
-# full-structure solves start from the previous full solve (True, as before) or from the
-# nearest cold-started one within _ANCHOR in log frequency, cold where there is none or
-# where that warm solve fails (False). On spacecraft A's challenging loop the chain of
+# full-structure solves start from the nearest cold-started one within _ANCHOR in log
+# frequency, cold where there is none or where that warm solve fails. Until stop 25 they
+# started from the previous full solve: on spacecraft A's challenging loop that chain of
 # warm starts drifted into nearly singular scalings (an optimum at infinity in one
 # direction of a repeated block): the solves at 72-98 rad/s took 2-6 s and could not
 # prove the level at 78-85 rad/s (mu 1.2-1.7 after 800 iterations: 4 branched
 # frequencies, 80.43 rad/s alone 37-41 s). A cold solve proves it there in 1-6 s (mu
 # 0.945-0.98 at 10 frequencies), and a solve warm started from the previous point's cold
 # solve in 0.3-1.6 s (all 9 points of 74.6-89.8 rad/s; 9.4 s against 31.6 s cold)
-_FULL_WARM = False
 _ANCHOR = 0.3
 # a point skips the split solve when the split solve last tried near it (within _NEAR
 # in log frequency) did not prove the level (True), or tries it first everywhere (False,
@@ -153,7 +152,7 @@ class Sweep:
         self.anchors: dict[float, MussvResult] = {}
         self.branched: dict[float, list[Box]] = {}
         self.splits: dict[float, MussvResult] = {}
-        self.prev: dict = {"split": None, "full": None, "boxes": None, "history": {}}
+        self.prev: dict = {"split": None, "boxes": None, "history": {}}
         self.split_blocks = (None if np.all(perf.sizes == 1) else
                              [[-1, 0]] * perf.nd + [[perf.p, perf.p]])
         self._loops: dict[float, _Loop] = {}
@@ -319,8 +318,6 @@ class Sweep:
                       threads=None)
             return r, (_beta_of(mw, self.nd, r.D, r.G) if r.upper <= 1.0 else None)
 
-        if _FULL_WARM:  # the previous full solve, whatever its start
-            return solve(self.prev["full"])
         near = _nearest(self.anchors, w, _ANCHOR)
         if near is not None:
             r, bw = solve(self.anchors[near])
@@ -344,12 +341,10 @@ class Sweep:
             leaves = (self.branch_point(w, mw, r, b)
                       if (bw is None or bw > b) and self.branch > 0 else [])
             if leaves is None:  # a sub-box centre is unstable: no finite bound
-                self.prev["full"] = r
                 self.unbounded = True
                 self.evals[w] = [(r, np.inf)]
                 return
             if leaves:
-                self.prev["full"] = r
                 self.branched[w] = leaves
                 bmax = max(lf.beta for lf in leaves)
                 self.raise_level(bmax)
@@ -361,7 +356,6 @@ class Sweep:
                     self.unbounded = True
                 else:
                     self.raise_level(bw)
-            self.prev["full"] = r
             cands.append((r, bw))
         self.evals[w] = sorted(cands, key=lambda c: c[1])
 
