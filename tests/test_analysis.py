@@ -148,3 +148,41 @@ def test_margins_from_response_exact_third_order_loop():
     assert m.gain_margin_db == pytest.approx(20 * math.log10(6 / k), rel=1e-9)
     with pytest.raises(ValueError, match="omega"):
         margins_from_response(lambda w: 1 / (1j * w), np.array([1.0, 0.5]))
+
+
+def test_bracketed_roots_match_brent_and_converge_on_hard_functions():
+    # vectorised false position (margins' crossing refinement) against scipy's brentq,
+    # on functions where plain false position stalls (x^9: one end never moves; a
+    # steep tanh step) and an exact zero at an end of the bracket
+    from scipy.optimize import brentq
+
+    from flexsat.aocs.margins import _bracketed_roots
+
+    funs = [lambda x: x ** 9 - 0.1, lambda x: np.tanh(40 * (x - 0.3)),
+            lambda x: np.exp(x) - 2.0, lambda x: np.cos(x) - x, lambda x: x - 0.25]
+    lo = np.array([0.0, -1.0, 0.0, 0.0, 0.25])
+    hi = np.array([1.0, 1.0, 3.0, 1.0, 1.0])
+    calls = []
+
+    def evaluate(x):
+        calls.append(x.size)
+        return x.astype(complex)
+
+    def fun(x, which, v):
+        return np.array([funs[k](xi) for k, xi in zip(which, v.real, strict=True)])
+
+    every = np.arange(5)
+    f_lo, f_hi = fun(lo, every, lo + 0j), fun(hi, every, hi + 0j)
+    roots, vals = _bracketed_roots(fun, evaluate, lo, hi, f_lo, f_hi, lo + 0j, hi + 0j,
+                                   np.full(5, 1e-13))
+    for k in range(4):
+        assert roots[k] == pytest.approx(brentq(funs[k], lo[k], hi[k], xtol=1e-14),
+                                         abs=3e-13)
+    assert roots[4] == 0.25                                       # the zero at an end
+    np.testing.assert_array_equal(vals.real, roots)               # values go with roots
+    assert len(calls) < 60                                        # converged, not maxiter
+    # a bracket without a sign change is returned at its end of smaller |f|, unrefined
+    r, _ = _bracketed_roots(fun, evaluate, np.array([0.5]), np.array([1.0]),
+                            np.array([1.0]), np.array([2.0]), np.zeros(1, complex),
+                            np.zeros(1, complex), np.full(1, 1e-12))
+    assert r[0] == 0.5

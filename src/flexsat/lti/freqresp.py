@@ -28,6 +28,7 @@ import control
 import numpy as np
 import scipy.linalg as sla
 from numpy.typing import ArrayLike, NDArray
+from scipy.linalg.lapack import ztrtrs as _ztrtrs
 
 from flexsat.lti._threads import blas_threads
 
@@ -257,13 +258,20 @@ def schur_response(t: np.ndarray, diag: np.ndarray, cz: np.ndarray, zb: np.ndarr
         return _schur_response_batched(t, diag, cz, zb, d, s)
     out = np.empty((s.size, cz.shape[0], zb.shape[1]), dtype=complex)
     idx = np.diag_indices(t.shape[0])
-    m = -t                   # one copy per call: each point rewrites only the diagonal
+    # one Fortran-ordered copy per call (each point rewrites only the diagonal), solved by
+    # LAPACK's ztrtrs directly: solve_triangular's checks and copies cost twice the solve
+    # at these sizes (88 states: 72 us against 27 us)
+    m = np.negative(t, order="F")
+    rhs = np.asfortranarray(zb, dtype=complex)
     for k, sk in enumerate(s):
         m[idx] = sk - diag
         if np.any(m[idx] == 0):
             out[k] = np.inf
             continue
-        out[k] = cz @ sla.solve_triangular(m, zb, check_finite=False) + d
+        x, info = _ztrtrs(m, rhs)
+        if info != 0:  # pragma: no cover - exact zero pivots are caught above
+            raise np.linalg.LinAlgError(f"ztrtrs failed (info = {info})")
+        out[k] = cz @ x + d
     return out
 
 
