@@ -257,17 +257,19 @@ def schur_response(t: np.ndarray, diag: np.ndarray, cz: np.ndarray, zb: np.ndarr
     if s.size >= _BATCH_POINTS and t.shape[0] <= _BATCH_STATES:
         return _schur_response_batched(t, diag, cz, zb, d, s)
     out = np.empty((s.size, cz.shape[0], zb.shape[1]), dtype=complex)
-    idx = np.diag_indices(t.shape[0])
-    # one Fortran-ordered copy per call (each point rewrites only the diagonal), solved by
-    # LAPACK's ztrtrs directly: solve_triangular's checks and copies cost twice the solve
-    # at these sizes (88 states: 72 us against 27 us)
+    n = t.shape[0]
+    # one Fortran-ordered copy per call (each point rewrites only the diagonal, through a
+    # strided view), solved by LAPACK's ztrtrs directly: solve_triangular's checks and
+    # copies cost twice the solve at these sizes (88 states: 72 us against 27 us)
     m = np.negative(t, order="F")
+    mdiag = m.reshape(-1, order="F")[::n + 1]
     rhs = np.asfortranarray(zb, dtype=complex)
     for k, sk in enumerate(s):
-        m[idx] = sk - diag
-        if np.any(m[idx] == 0):
+        dk = sk - diag
+        if not dk.all():
             out[k] = np.inf
             continue
+        mdiag[:] = dk
         x, info = _ztrtrs(m, rhs)
         if info != 0:  # pragma: no cover - exact zero pivots are caught above
             raise np.linalg.LinAlgError(f"ztrtrs failed (info = {info})")
