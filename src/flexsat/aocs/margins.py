@@ -18,6 +18,7 @@ from dataclasses import dataclass
 import control
 import numpy as np
 
+from flexsat.lti._roots import bracketed_roots
 from flexsat.lti.freqresp import FrequencyEvaluator
 
 __all__ = ["LoopMargins", "loop_margins", "margins_from_response"]
@@ -140,10 +141,12 @@ def margins_from_response(response: Callable[[np.ndarray], np.ndarray],
     f_lo = residual(lo, every, resp[ends])
     f_hi = residual(hi, every, resp[ends + 1])
     # in log frequency, where log |L| and arg L are nearly straight between grid points
-    u_root, val = _bracketed_roots(residual, lambda u: _call(response, np.exp(u)),
-                                   np.log(lo), np.log(hi), f_lo, f_hi, resp[ends],
-                                   resp[ends + 1], np.full(lo.size, 1e-12))
-    root = np.exp(u_root)
+    br = bracketed_roots(residual, lambda u: _call(response, np.exp(u)), np.log(lo),
+                         np.log(hi), f_lo, f_hi, resp[ends], resp[ends + 1],
+                         np.full(lo.size, 1e-12))
+    use_lo = np.abs(br.f_lo) <= np.abs(br.f_hi)        # the end nearer the crossing
+    root = np.exp(np.where(use_lo, br.lo, br.hi))
+    val = np.where(use_lo, br.v_lo, br.v_hi)
     flipped = np.sign(f_lo) * np.sign(f_hi) > 0
     # the phase continuation flipped inside the bracket: keep the midpoint (and its value)
     bad = np.nonzero(flipped)[0]
@@ -174,86 +177,3 @@ def margins_from_response(response: Callable[[np.ndarray], np.ndarray],
 
 def _call(response: Callable[[np.ndarray], np.ndarray], x: np.ndarray) -> np.ndarray:
     return np.asarray(response(np.asarray(x, dtype=float))).reshape(np.size(x)).astype(complex)
-
-
-def _bracketed_roots(fun, evaluate, lo, hi, f_lo, f_hi, v_lo, v_hi, xtol,
-                     maxiter: int = 200):
-    """Roots of many bracketed scalar functions at once (vectorised Anderson-Bjorck).
-
-    Each bracket ``[lo_k, hi_k]`` holds a sign change of its function; every iteration
-    evaluates all the unfinished brackets' next points in one call of ``evaluate(x)``
-    (the functions are ``fun(x, which, evaluate(x))``, ``which`` the bracket numbers),
-    so a loop given by a batched frequency response
-    pays its per-call cost once per iteration, not once per point. The step is the
-    regula falsi point with the Anderson-Bjorck modification (when the same end is kept
-    twice, its value is scaled by ``1 - f(x) / f(moved end)``, or 1/2 if that is not
-    positive; Anderson and Bjorck, BIT 13, 1973, order about 1.7), kept at least
-    ``xtol / 2`` inside the bracket, with a bisection whenever the last four steps did
-    not halve the bracket: convergence is guaranteed (a halving at least every five
-    steps). On the axis loops of spacecraft A this takes 5 to 12 steps per loop (a
-    check against two steps, Brent's rule, bisected too often: up to 26). A bracket
-    is done when it is narrower than ``2 xtol`` or a point makes its function zero; its
-    root is then the end with the smaller ``|f|``.
-
-    A bracket without a sign change is returned at once, at its end with the smaller
-    ``|f|`` (the caller decides).
-
-    Returns
-    -------
-    tuple of ndarray
-        The roots and the values ``evaluate`` gave there (``v_lo``/``v_hi`` at ends).
-    """
-    lo, hi = np.array(lo, dtype=float), np.array(hi, dtype=float)
-    f_lo, f_hi = np.array(f_lo, dtype=float), np.array(f_hi, dtype=float)
-    v_lo, v_hi = np.array(v_lo, dtype=complex), np.array(v_hi, dtype=complex)
-    g_lo, g_hi = f_lo.copy(), f_hi.copy()         # weighted end values of the false position
-    n = lo.size
-    kept = np.zeros(n, dtype=int)                 # -1: lo kept last step, +1: hi
-    history = np.full((n, 4), np.inf)             # bracket widths of the last 4 steps
-    history[:, -1] = hi - lo
-    bisect = np.zeros(n, dtype=bool)
-    done = (np.sign(f_lo) * np.sign(f_hi) >= 0) | (hi - lo <= 2 * xtol)
-    for _ in range(maxiter):
-        idx = np.nonzero(~done)[0]
-        if idx.size == 0:
-            break
-        a, b, ga, gb, tol = lo[idx], hi[idx], g_lo[idx], g_hi[idx], 0.5 * xtol[idx]
-        with np.errstate(divide="ignore", invalid="ignore"):
-            x = b - gb * (b - a) / (gb - ga)
-        mid = 0.5 * (a + b)
-        x = np.where(bisect[idx] | ~np.isfinite(x), mid, x)
-        x = np.clip(x, a + tol, b - tol)
-        v = evaluate(x)
-        fx = fun(x, idx, v)
-        zero = fx == 0
-        left = np.sign(fx) == np.sign(f_lo[idx])    # the root is right of x
-        # move the end on the root's far side to x; reweight the other if kept twice
-        i_l, i_r = idx[left & ~zero], idx[~left & ~zero]
-        # Anderson-Bjorck weight of the kept end: 1 - f(x) / f(moved end), else 1/2
-        with np.errstate(divide="ignore", invalid="ignore"):
-            m_l = 1.0 - fx[left & ~zero] / f_lo[i_l]
-            m_r = 1.0 - fx[~left & ~zero] / f_hi[i_r]
-        m_l = np.where(m_l > 0, m_l, 0.5)
-        m_r = np.where(m_r > 0, m_r, 0.5)
-        lo[i_l], f_lo[i_l], g_lo[i_l], v_lo[i_l] = (x[left & ~zero], fx[left & ~zero],
-                                                    fx[left & ~zero], v[left & ~zero])
-        hi[i_r], f_hi[i_r], g_hi[i_r], v_hi[i_r] = (x[~left & ~zero], fx[~left & ~zero],
-                                                    fx[~left & ~zero], v[~left & ~zero])
-        s_l = kept[i_l] == 1
-        g_hi[i_l[s_l]] *= m_l[s_l]
-        s_r = kept[i_r] == -1
-        g_lo[i_r[s_r]] *= m_r[s_r]
-        kept[i_l], kept[i_r] = 1, -1
-        i_z = idx[zero]
-        lo[i_z], hi[i_z], f_lo[i_z], v_lo[i_z] = x[zero], x[zero], 0.0, v[zero]
-        width = hi[idx] - lo[idx]
-        bisect[idx] = width > 0.5 * history[idx, 0]
-        history[idx, :-1] = history[idx, 1:]
-        history[idx, -1] = width
-        done[idx] = zero | (width <= 2 * xtol[idx])
-    else:
-        raise ArithmeticError("margins: the crossing refinement did not converge in "
-                              f"{maxiter} steps")
-    use_lo = np.abs(f_lo) <= np.abs(f_hi)
-    return np.where(use_lo, lo, hi), np.where(use_lo, v_lo, v_hi)
-

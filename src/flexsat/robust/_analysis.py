@@ -610,10 +610,10 @@ class Analysis:
         not on the imaginary axis (relative ``1e-7``): the check that makes a mu lower
         bound's singularising perturbation a verified destabilising one.
         """
-        acl = self.loop.closed(delta)
+        acl = self.loop.state_matrix(delta)
         if acl is None:
             return None
-        pl = np.linalg.eigvals(acl[0])
+        pl = np.linalg.eigvals(acl)
         j = int(np.argmin(np.abs(pl - 1j * w)))
         if abs(pl[j].real) > 1e-7 * max(1.0, abs(pl[j])):
             return None
@@ -758,7 +758,7 @@ class Analysis:
             return
         rho, d = found
         delta = rho * d
-        acl = loop.closed(delta)
+        acl = loop.state_matrix(delta)
         if acl is None:
             # the crossing is a loss of well-posedness: det(I - D11 Delta) = 0, a pole
             # through infinity (spacecraft loop, margin_goal=None: a real pole at +3.8e4
@@ -778,7 +778,7 @@ class Analysis:
                 self.message.append("the worst case makes the loop ill-posed (det(I - D11 "
                                     "Delta) = 0: a pole through infinity)")
             return
-        pl = np.linalg.eigvals(acl[0])
+        pl = np.linalg.eigvals(acl)
         k = int(np.argmax(pl.real))
         on_axis = abs(pl[k].real) <= 1e-7 * max(1.0, abs(pl[k]))
         self.wc_freq = wc_freq = float(abs(pl[k].imag))

@@ -59,10 +59,10 @@ def _verified_rho(an: Analysis, found) -> float | None:
     0``, checked by :func:`flexsat.robust._worstcase._ill_posed_worst`).
     """
     rho, d = found
-    acl = an.loop.closed(rho * d)
+    acl = an.loop.state_matrix(rho * d)
     if acl is None:
         return rho if _ill_posed_worst(an.loop, rho * d) is not None else None
-    pl = np.linalg.eigvals(acl[0])
+    pl = np.linalg.eigvals(acl)
     k = int(np.argmax(pl.real))
     return rho if abs(pl[k].real) <= 1e-7 * max(1.0, abs(pl[k])) else None
 
@@ -70,10 +70,10 @@ def _verified_rho(an: Analysis, found) -> float | None:
 def _crossing_frequency(an: Analysis, found) -> float | None:
     """Frequency of the rightmost closed-loop pole of a crossing (None: ill-posed)."""
     rho, d = found
-    acl = an.loop.closed(rho * d)
+    acl = an.loop.state_matrix(rho * d)
     if acl is None:
         return None
-    pl = np.linalg.eigvals(acl[0])
+    pl = np.linalg.eigvals(acl)
     return float(abs(pl[int(np.argmax(pl.real))].imag))
 
 

@@ -70,6 +70,25 @@ class _Loop:
 
     def closed(self, delta: np.ndarray):
         """Closed-loop state matrix, ``B~``, ``C~``; None if ``I - D11 Delta`` is singular."""
+        out = self._closure(delta)
+        if out is None:
+            return None
+        acl, ct, lu, bd = out
+        # B (I - Delta D)^-1 = B + B Delta (I - D Delta)^-1 D
+        bt = self.b + bd @ sla.lu_solve(lu, self.d, check_finite=False)
+        return acl, bt, ct
+
+    def state_matrix(self, delta: np.ndarray) -> np.ndarray | None:
+        """Return the closed-loop state matrix of `closed` alone (None if ill-posed).
+
+        The stability tests need only it: ``B~`` costs one more ``nd x nd`` solve and
+        product (152 channels: about as much as the state matrix itself).
+        """
+        out = self._closure(delta)
+        return None if out is None else out[0]
+
+    def _closure(self, delta: np.ndarray):
+        """Return ``(A~, C~, LU of I - D11 Delta, B Delta)``, or None if ill-posed."""
         dvec = delta[self.rep]
         lhs = np.eye(self.nd) - self.d * dvec[None, :]
         try:
@@ -79,18 +98,17 @@ class _Loop:
         if np.min(np.abs(np.diag(lu[0]))) < 1e-13 * max(1.0, np.abs(lhs).max()):
             return None
         ct = sla.lu_solve(lu, self.c, check_finite=False)  # (I - D Delta)^-1 C
-        acl = self.a + (self.b * dvec[None, :]) @ ct
-        # B (I - Delta D)^-1 = B + B Delta (I - D Delta)^-1 D
-        bt = self.b + (self.b * dvec[None, :]) @ sla.lu_solve(lu, self.d, check_finite=False)
-        return acl, bt, ct
+        bd = self.b * dvec[None, :]
+        return self.a + bd @ ct, ct, lu, bd
 
     def abscissa(self, delta: np.ndarray) -> float:
-        out = self.closed(delta)
-        if out is None:
+        """Spectral abscissa of the closed loop (``inf`` if ill-posed)."""
+        acl = self.state_matrix(delta)
+        if acl is None:
             return np.inf
         if self.nx == 0:
             return -np.inf
-        return float(np.max(np.linalg.eigvals(out[0]).real))
+        return float(np.max(np.linalg.eigvals(acl).real))
 
     def abscissa_grad(self, delta: np.ndarray):
         """Spectral abscissa of the closed loop and its gradient over the parameters."""

@@ -108,8 +108,8 @@ def _ill_posed_worst(loop: _Loop, delta: np.ndarray):
         return None
     if loop.abscissa((1.0 + 1e-6) * delta) <= 0:
         return None
-    before = loop.closed((1.0 - 1e-6) * delta)
-    poles = (np.linalg.eigvals(before[0]) if before is not None and loop.nx
+    before = loop.state_matrix((1.0 - 1e-6) * delta)
+    poles = (np.linalg.eigvals(before) if before is not None and loop.nx
              else np.zeros(0, dtype=complex))
     return poles, resid
 
@@ -229,10 +229,10 @@ def _polish_worst(loop: _Loop, blocks, rho: float, d: np.ndarray,
     closed-loop crossing.
     """
     for _ in range(rounds):
-        out = loop.closed(rho * d)
+        out = loop.state_matrix(rho * d)
         if out is None:
             break
-        pl = np.linalg.eigvals(out[0])
+        pl = np.linalg.eigvals(out)
         wc = float(abs(pl[int(np.argmax(pl.real))].imag))
         mw = loop.freqresp(np.array([wc]))[0]
         dmat = np.diag((rho * d)[loop.rep]).astype(complex)
