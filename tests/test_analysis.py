@@ -128,6 +128,12 @@ def test_axis_loops_from_plant_and_controller_match_the_state_space_loops():
         grid = np.logspace(-4, 4, 3000)
         m_ss = loop_margins(lp, omega=grid)
         m_fr = margins_from_response(lambda x, i=i: loops(x, i), grid)
+        # the grid's values given (K P evaluated once for every axis): the same margins
+        shared = loops.axis_response(loops.open_response(grid), i)
+        m_sh = margins_from_response(lambda x, i=i: loops(x, i), grid, values=shared)
+        np.testing.assert_allclose(m_sh.gain_crossovers, m_fr.gain_crossovers, rtol=1e-12)
+        np.testing.assert_allclose(m_sh.phase_crossovers, m_fr.phase_crossovers,
+                                   rtol=1e-12)
         assert m_fr.phase_margin_deg == pytest.approx(m_ss.phase_margin_deg, rel=1e-8)
         assert m_fr.gain_margin_db == pytest.approx(m_ss.gain_margin_db, rel=1e-8, abs=1e-9)
         assert m_fr.delay_margin == pytest.approx(m_ss.delay_margin, rel=1e-8)
@@ -137,6 +143,8 @@ def test_axis_loops_from_plant_and_controller_match_the_state_space_loops():
         np.testing.assert_allclose(got, ref, rtol=1e-7, atol=1e-9)
     with pytest.raises(ValueError, match="axis"):
         loops(w, 3)
+    with pytest.raises(ValueError, match="values"):
+        margins_from_response(lambda x: loops(x, 0), w, values=loops(w[:-1], 0))
 
 
 def test_margins_from_response_exact_third_order_loop():

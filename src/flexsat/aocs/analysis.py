@@ -169,8 +169,44 @@ class AxisLoops:
         """
         if axis not in range(self.ncon):
             raise ValueError(f"axis must be in 0..{self.ncon - 1}, got {axis}")
+        return self.axis_response(self.open_response(omega), axis)
+
+    def open_response(self, omega: np.ndarray) -> np.ndarray:
+        """Return ``G(j omega) = K(j omega) P_yu(j omega)``, shape ``(nw, ncon, ncon)``.
+
+        The part of every axis loop's response that does not depend on the axis:
+        evaluated once on a grid shared by the axes, then `axis_response` per axis.
+
+        Parameters
+        ----------
+        omega : ndarray
+            Frequencies (rad/s).
+
+        Returns
+        -------
+        ndarray
+            The broken-loop response of all the axes.
+        """
         w = np.atleast_1d(np.asarray(omega, dtype=float))
-        g = self._controller(w) @ self._plant(w)                    # (nw, ncon, ncon)
+        return self._controller(w) @ self._plant(w)
+
+    def axis_response(self, g: np.ndarray, axis: int) -> np.ndarray:
+        """Return ``L_axis`` from `open_response`'s ``G`` (class docstring's formula).
+
+        Parameters
+        ----------
+        g : ndarray, shape (nw, ncon, ncon)
+            ``G(j omega)``.
+        axis : int
+            0, 1, 2 for X, Y, Z.
+
+        Returns
+        -------
+        ndarray
+            The loop's frequency response.
+        """
+        if axis not in range(self.ncon):
+            raise ValueError(f"axis must be in 0..{self.ncon - 1}, got {axis}")
         f = np.ones(self.ncon)
         f[axis] = 0.0
         m = np.eye(self.ncon) - f[:, None] * g                       # I - F G

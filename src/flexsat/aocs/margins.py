@@ -86,7 +86,8 @@ def loop_margins(loop: control.StateSpace, omega: np.ndarray | None = None) -> L
 
 
 def margins_from_response(response: Callable[[np.ndarray], np.ndarray],
-                          omega: np.ndarray) -> LoopMargins:
+                          omega: np.ndarray, *, values: np.ndarray | None = None
+                          ) -> LoopMargins:
     """Return the margins of a SISO loop given by its frequency response function.
 
     The same crossings and refinement as `loop_margins`, for a loop known only through
@@ -100,6 +101,9 @@ def margins_from_response(response: Callable[[np.ndarray], np.ndarray],
         frequencies (rad/s).
     omega : ndarray
         Increasing grid (rad/s) on which the crossings are bracketed.
+    values : ndarray, optional
+        ``L(j omega)`` on the grid when already computed (e.g. one evaluation of the
+        plant and controller shared by several axis loops); default ``response(omega)``.
 
     Returns
     -------
@@ -109,7 +113,13 @@ def margins_from_response(response: Callable[[np.ndarray], np.ndarray],
     w = np.asarray(omega, dtype=float)
     if w.ndim != 1 or w.size < 2 or np.any(np.diff(w) <= 0):
         raise ValueError("omega: an increasing 1-D grid of at least two frequencies")
-    resp = np.asarray(response(w)).reshape(w.size)
+    if values is None:
+        resp = np.asarray(response(w)).reshape(w.size)
+    else:
+        resp = np.asarray(values, dtype=complex).reshape(-1)
+        if resp.size != w.size:
+            raise ValueError(f"values: one response per frequency of omega ({w.size}), "
+                             f"got {resp.size}")
     mag = np.abs(resp)
     phase = np.unwrap(np.angle(resp))
 

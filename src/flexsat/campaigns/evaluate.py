@@ -142,11 +142,19 @@ def _spacecraft_sample(setup, delta, lfr_sys):
         sub = control.ss(cl.A, cl.B[:, ins], cl.C[outs], cl.D[np.ix_(outs, ins)])
         row[f"norm_{name}"] = _norm(sub, row["stable"], m_reb)
     loops = AxisLoops(prob, k)        # one plant and controller form for the three axes
-    for axis, ax in enumerate(_AXES):
+    grids = []
+    for axis in range(len(_AXES)):
         wn = np.abs(loops.poles(axis))
         wn = wn[(wn > 1e-3) & (wn < 10 ** 3.5)]
-        grid = np.unique(np.concatenate([setup.margin_omega, wn]))
-        m = margins_from_response(lambda w, axis=axis: loops(w, axis), grid)
+        grids.append(np.unique(np.concatenate([setup.margin_omega, wn])))
+    # K P on the union of the axes' grids once (the common part of the three loops)
+    union = np.unique(np.concatenate(grids))
+    g_union = loops.open_response(union)
+    for axis, ax in enumerate(_AXES):
+        grid = grids[axis]
+        on_grid = loops.axis_response(g_union[np.searchsorted(union, grid)], axis)
+        m = margins_from_response(lambda w, axis=axis: loops(w, axis), grid,
+                                  values=on_grid)
         row[f"gain_margin_db_{ax}"] = m.gain_margin_db
         row[f"phase_margin_deg_{ax}"] = m.phase_margin_deg
         row[f"crossover_rad_s_{ax}"] = m.gain_crossover
