@@ -124,6 +124,11 @@ class AxisLoops:
         self._plant = FrequencyEvaluator(abcd=self._abcd, method="solve")
         self._controller = FrequencyEvaluator(controller)
 
+    def _check_axis(self, axis: int) -> None:
+        """Raise ValueError unless ``axis`` is a control input of the plant."""
+        if axis not in range(self.ncon):
+            raise ValueError(f"axis must be in 0..{self.ncon - 1}, got {axis}")
+
     def poles(self, axis: int) -> np.ndarray:
         """Return the poles of ``L_axis`` (the loop with the other axes closed).
 
@@ -137,8 +142,7 @@ class AxisLoops:
         ndarray
             Eigenvalues of the state matrix of `axis_loop`'s realisation.
         """
-        if axis not in range(self.ncon):
-            raise ValueError(f"axis must be in 0..{self.ncon - 1}, got {axis}")
+        self._check_axis(axis)
         a, b2, c2, d22 = (np.asarray(x, dtype=float) for x in self._abcd)
         k = self._k
         f = np.ones(self.ncon)
@@ -167,8 +171,7 @@ class AxisLoops:
         ndarray
             The loop's frequency response.
         """
-        if axis not in range(self.ncon):
-            raise ValueError(f"axis must be in 0..{self.ncon - 1}, got {axis}")
+        self._check_axis(axis)
         return self.axis_response(self.open_response(omega), axis)
 
     def open_response(self, omega: np.ndarray) -> np.ndarray:
@@ -205,8 +208,7 @@ class AxisLoops:
         ndarray
             The loop's frequency response.
         """
-        if axis not in range(self.ncon):
-            raise ValueError(f"axis must be in 0..{self.ncon - 1}, got {axis}")
+        self._check_axis(axis)
         f = np.ones(self.ncon)
         f[axis] = 0.0
         m = np.eye(self.ncon) - f[:, None] * g                       # I - F G
