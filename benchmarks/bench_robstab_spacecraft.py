@@ -58,7 +58,51 @@ def run() -> dict:
     out["at_critical_frequency"] = _bounds_at_critical(sc, controller, specs, entry)
     out["lower_over_cold_upper"] = lower_over_cold_upper(sc, controller, specs, entry)
     out["tight"] = tight(sc, controller, specs)
+    out["tight_challenging"] = tight_challenging()
     return out
+
+
+def tight_challenging() -> dict:
+    """``margin_goal=None`` on the challenging loop (the demo's design, Delta 152 x 152).
+
+    Issue 14 asks for both loops. Stop 29 (machine about twice as slow as that of stops
+    26-27): before, the bracket's first worst case (1.6106 at 167.9 rad/s, from the
+    rough bounds) was not the smallest; the bound at 256 rad/s could not reach its level,
+    which rose to that bound: [1.54919, 1.61059], gap 3.96 %, in 487.5 s (certificate
+    173 s, then ``tighten`` 240 s on 10 bounds, without closing the gap). Now a local
+    search at such a frequency looks for a smaller verified worst case first
+    (``robust._bracket._smaller_worst``) and the level follows it.
+    """
+    import sys
+    from pathlib import Path
+
+    sys.path.insert(0, str(Path(__file__).resolve().parent))
+    from _challenging import challenging_study
+    from flexsat.aocs.worst_case import uncertain_closed_loop
+
+    result, _ = challenging_study()
+    design = result.designs["challenging"]
+    cl, blocks = uncertain_closed_loop(result.spacecraft, design.controller,
+                                       result.specs["challenging"],
+                                       result.config.avionics.build())
+    speed = _machine_speed_ms()
+    t0 = time.perf_counter()
+    res = flexsat.robstab((cl, blocks), npts=20, max_points=60, margin_goal=None,
+                          refine_disproved=False)
+    t = time.perf_counter() - t0
+    lo, hi = (float(x) for x in res.margin)
+    return {"time_s": round(t, 3), "margin_lower": lo, "margin_upper": hi,
+            "gap": hi / lo - 1.0, "certified": bool(res.certified),
+            "critical_frequency": res.critical_frequency, "target_gap": 0.02,
+            "target_s": 60.0, "message": res.message,
+            "counts": {k: v for k, v in res.info.items()
+                       if k.startswith(("bracket", "tightened"))},
+            "times_s": {k: round(v, 1) for k, v in res.info.items()
+                        if k.startswith("time_")},
+            "lower_over_upper": lower_over_upper({"omega": res.mu.omega,
+                                                  "lower": res.mu.lower,
+                                                  "upper": res.mu.upper}),
+            "eigh_152_top16_ms_before": speed}
 
 
 def tight(sc, controller, specs) -> dict:

@@ -12,7 +12,7 @@ import pytest
 from scipy.optimize import minimize_scalar
 
 import flexsat
-from flexsat.robust import _analysis, _bracket
+from flexsat.robust import _analysis, _bracket, _worstcase
 from test_robstab import check_worst_case, cubic3_lfr, cubic3_real_mu
 
 PAR = (6.0, 11.0, 6.0, 1.0, 2.0, 1.5)  # nominal (s + 1)(s + 2)(s + 3)
@@ -144,3 +144,36 @@ def test_a_warm_start_that_stalls_above_the_level_is_retried_cold(monkeypatch):
     assert calls[1] == (False, an.maxiter)
     assert mu_w * (1 - 1e-9) <= best.upper <= level
     assert an.evals[w] is best and an.solved[w] is best
+
+
+def test_a_first_worst_case_that_is_not_the_smallest_gives_way_to_a_smaller_one(
+        monkeypatch):
+    """The bracket starts from the first verified crossing; made here a crossing 1.2 to 2
+    times the exact margin (an axis ray of the cubic family), its level is below the
+    exact mu near the peak, where no bound can reach it. A local search there finds a
+    smaller verified worst case and the level follows it: the bracket stays within the
+    gap around the exact margin, instead of widening to ``level_factor`` (5 % here)
+    above the bound."""
+    monkeypatch.setattr(_analysis, "_TIGHT_ND", 0)
+    _, mu_peak = exact_peak()
+    true_margin = 1.0 / mu_peak
+
+    def larger(self, ws, ups, top, margin_lower, certified):
+        for i in range(3):
+            for sign in (1.0, -1.0):
+                d = sign * np.eye(3)[i]
+                rho = _worstcase._ray_crossing(self.loop, d, 50.0)
+                if rho is not None and 1.2 * true_margin < rho < 2.0 * true_margin:
+                    return rho, d
+        raise AssertionError("no axis ray crosses between 1.2 and 2 times the margin")
+
+    monkeypatch.setattr(_analysis.Analysis, "find_worst", larger)
+    res = flexsat.robstab(cubic3_lfr(*PAR), margin_goal=None, level_factor=1.05)
+    assert res.info["bracket_worst_searches"] >= 1
+    assert "smaller worst case" in res.message
+    assert res.certified
+    assert res.margin.lower <= true_margin <= res.margin.upper * (1 + 1e-8)
+    assert res.margin.upper / res.margin.lower <= 1.0 + _analysis._BRACKET_GAP + 1e-9
+    check_worst_case(res, ["a0", "a1", "a2"])
+    for lo, hi in res.certified_intervals:
+        assert exact_mu_on(lo, hi) <= res.certified_level * (1 + 1e-9)

@@ -15,9 +15,14 @@ of 490 s, 75 s in 57 warm-started solves running to ``maxiter`` above 80 % of th
 69 s in a scalar search on a peak that is an artefact of such solves, 171 s in 25 cold
 re-solves at four times the iterations).
 
-The level only rises when a bound stays above it after a warm, a cold and a longer
-continued solve (the bracket then widens; a certificate at a lower level stays valid at
-a higher one, since ``D > 0``).
+A bound that stays above the level after a warm, a cold and a longer continued solve
+says that mu may exceed ``(1 + gap) / u`` there: the first worst case was not the
+smallest. A real-mu local search at that frequency (:func:`_smaller_worst`) then looks
+for a smaller destabilising perturbation ``u' < u``, verified on the closed loop, and the
+level becomes ``(1 + gap) / u'``, the bracket kept at ``gap`` (spacecraft A's challenging
+loop: a worst case at 256 rad/s below the first one at 181 rad/s). Only when none is
+found does the level rise to the bound (the bracket widens). A certificate at a lower
+level stays valid at a higher one, since ``D > 0``.
 """
 
 from __future__ import annotations
@@ -27,7 +32,8 @@ from typing import TYPE_CHECKING
 import numpy as np
 
 from ._certificate import _certify_interval, _gap_point, _spot_check, _uncovered
-from ._worstcase import _ill_posed_worst
+from ._sweep import _scaled
+from ._worstcase import _ill_posed_worst, _polish_worst, _ray_crossing
 from .ssv import MussvResult, mussv
 
 if TYPE_CHECKING:  # pragma: no cover
@@ -121,12 +127,50 @@ def _solve_below(an: Analysis, w: float, level: float) -> MussvResult:
     return best
 
 
-def _certify_at(an: Analysis, level: float, candidates: list[float], budget: int):
+def _smaller_worst(an: Analysis, w: float, r: MussvResult, found):
+    """Return a verified crossing smaller than ``found = (rho, d)``, from ``w``; or None.
+
+    At ``w`` the upper bound stays above ``(1 + gap) / rho``: a perturbation smaller than
+    ``rho`` may put a pole at ``j w``. The real-mu lower bound of :func:`flexsat.mussv`
+    (power iteration, restarts, the local search of ``robust._ascent``) on ``D M(jw)
+    D^-1`` (``D`` the upper bound's scalings: the same mu and the same singularising
+    ``Delta``), with ``rho d`` as a start, looks for one; its ray is then scanned on the
+    closed loop up to its size (the first crossing may come at another frequency,
+    earlier), polished (:func:`_polish_worst`) and verified (:func:`_verified_rho`).
+    """
+    rho, d = found
+    loop = an.loop
+    _count(an, "bracket_worst_searches")
+    mw = loop.freqresp(np.array([w]))[0]
+    dhat = getattr(r, "Dhat", None)
+    ms = _scaled(mw, dhat)
+    res = mussv(ms, an.blocks, upper=False, restarts=1, local_search=True,
+                delta0=np.diag((rho * d)[loop.rep]).astype(complex), seed=an.seed,
+                threads=None)
+    if res.delta is None or not res.lower > 1.0 / rho:
+        return None
+    new = np.real(np.diag(res.delta))[loop.first]
+    nrm = float(np.max(np.abs(new)))
+    if not 0 < nrm < rho:
+        return None
+    r2 = _ray_crossing(loop, new / nrm, nrm * (1.0 + 1e-6))
+    if r2 is None or not r2 < rho:
+        return None
+    cand = _polish_worst(loop, an.blocks, r2, new / nrm)
+    got = _verified_rho(an, cand)
+    if got is None or not 0 < got < rho:
+        return None
+    return cand
+
+
+def _certify_at(an: Analysis, level: float, candidates: list[float], budget: int,
+                rise=None):
     """Cover ``[0, inf]`` by intervals at ``level``; candidates first, then gap points.
 
     At most ``budget`` gap points, plus one for each candidate skipped (inside an
     interval already). Returns ``(intervals, gaps, level, rounds)``; the level rises
-    only where a bound cannot be brought below it.
+    only where a bound cannot be brought below it: to ``rise(w, result, level)`` when
+    given (the bracket's smaller worst case), else to the bound's level.
     """
     loop = an.loop
     intervals: dict[float, tuple[float, float]] = {}
@@ -137,6 +181,8 @@ def _certify_at(an: Analysis, level: float, candidates: list[float], budget: int
                 _count(an, "bracket_skipped")
                 continue  # inside a certified interval: nothing to prove here
             r = _solve_below(an, w, level)
+            if r.upper >= level and rise is not None:
+                level = rise(w, r, level)
             if r.upper >= level:
                 level = an.level_of(r.upper)  # the intervals certified lower stay valid
             lo, hi = _certify_interval(loop, r.D, r.G, level, w)
@@ -185,7 +231,19 @@ def bracket(an: Analysis, grid: np.ndarray, gap: float) -> bool:
     cands = [float(w) for w in np.asarray(grid)[order]]
     if wc is not None and 0 < wc < np.inf:
         cands.insert(0, wc)
-    intervals, gaps, level, rounds = _certify_at(an, level, cands, an.max_points)
+
+    def rise(w: float, r: MussvResult, level: float) -> float:
+        # the bound at w stays above the level: a smaller worst case there lowers the
+        # bracket's upper end, and the level follows it (the gap kept)
+        better = _smaller_worst(an, w, r, an.bracket_worst)
+        if better is None:
+            return level
+        an.bracket_worst = better
+        an.message.append(f"tight bracket: a smaller worst case ({better[0]:.6g}) found "
+                          f"from {w:.6g} rad/s, where the bound stayed above the level")
+        return max(level, (1.0 + gap) / better[0])
+
+    intervals, gaps, level, rounds = _certify_at(an, level, cands, an.max_points, rise)
     if gaps:  # as certify_axis: a 10 % slack widens every interval
         ws, ups = an.peak()
         intervals, gaps, level, _, r2 = an.certify(1.1 * level, float(ups.max()),
