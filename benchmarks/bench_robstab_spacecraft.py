@@ -71,7 +71,12 @@ def tight_challenging() -> dict:
     which rose to that bound: [1.54919, 1.61059], gap 3.96 %, in 487.5 s (certificate
     173 s, then ``tighten`` 240 s on 10 bounds, without closing the gap). Now a local
     search at such a frequency looks for a smaller verified worst case first
-    (``robust._bracket._smaller_worst``) and the level follows it.
+    (``robust._bracket._smaller_worst``) and the level follows it: [1.55086, 1.58033],
+    gap 1.90 %, in 296.4 s (grid 39 s, certificate 221 s, lower curve 35 s; no
+    ``tighten``). Tried, not kept: the bracket's points solved two at a time as tasks of
+    2 Dask workers (572.7 s: the second point of a pair was solved against the level
+    before the first one's rise, the level rose to 0.660, gap 2.01 %, and ``tighten`` ran
+    240 s; a warm solve of 1.2 s beside a cold one of 9 s leaves a worker idle).
     """
     import sys
     from pathlib import Path

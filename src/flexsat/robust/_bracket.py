@@ -20,7 +20,7 @@ says that mu may exceed ``(1 + gap) / u`` there: the first worst case was not th
 smallest. A real-mu local search at that frequency (:func:`_smaller_worst`) then looks
 for a smaller destabilising perturbation ``u' < u``, verified on the closed loop, and the
 level becomes ``(1 + gap) / u'``, the bracket kept at ``gap`` (spacecraft A's challenging
-loop: a worst case at 256 rad/s below the first one at 181 rad/s). Only when none is
+loop: 1.5803 at 256 rad/s below the first one, 1.6106 at 167.9 rad/s). Only when none is
 found does the level rise to the bound (the bracket widens). A certificate at a lower
 level stays valid at a higher one, since ``D > 0``.
 """
