@@ -33,7 +33,7 @@ import numpy as np
 
 from ._certificate import _certify_interval, _gap_point, _spot_check, _uncovered
 from ._sweep import _scaled
-from ._worstcase import _ill_posed_worst, _polish_worst, _ray_crossing
+from ._worstcase import _ill_posed_worst, _polish_worst, _shrink_at
 from .ssv import MussvResult, mussv
 
 if TYPE_CHECKING:  # pragma: no cover
@@ -135,28 +135,17 @@ def _smaller_worst(an: Analysis, w: float, r: MussvResult, found):
     (power iteration, restarts, the local search of ``robust._ascent``) on ``D M(jw)
     D^-1`` (``D`` the upper bound's scalings: the same mu and the same singularising
     ``Delta``), with ``rho d`` as a start, looks for one; its ray is then scanned on the
-    closed loop up to its size (the first crossing may come at another frequency,
-    earlier), polished (:func:`_polish_worst`) and verified (:func:`_verified_rho`).
+    closed loop up to its size (:func:`flexsat.robust._worstcase._shrink_at`, the step of
+    :func:`_polish_worst`), polished and verified (:func:`_verified_rho`).
     """
     rho, d = found
     loop = an.loop
     _count(an, "bracket_worst_searches")
-    mw = loop.freqresp(np.array([w]))[0]
-    dhat = getattr(r, "Dhat", None)
-    ms = _scaled(mw, dhat)
-    res = mussv(ms, an.blocks, upper=False, restarts=1, local_search=True,
-                delta0=np.diag((rho * d)[loop.rep]).astype(complex), seed=an.seed,
-                threads=None)
-    if res.delta is None or not res.lower > 1.0 / rho:
+    ms = _scaled(loop.freqresp(np.array([w]))[0], r.Dhat)
+    shrunk = _shrink_at(loop, an.blocks, ms, rho, d, restarts=1, seed=an.seed, rtol=0.0)
+    if shrunk is None:
         return None
-    new = np.real(np.diag(res.delta))[loop.first]
-    nrm = float(np.max(np.abs(new)))
-    if not 0 < nrm < rho:
-        return None
-    r2 = _ray_crossing(loop, new / nrm, nrm * (1.0 + 1e-6))
-    if r2 is None or not r2 < rho:
-        return None
-    cand = _polish_worst(loop, an.blocks, r2, new / nrm)
+    cand = _polish_worst(loop, an.blocks, *shrunk)
     got = _verified_rho(an, cand)
     if got is None or not 0 < got < rho:
         return None

@@ -18,7 +18,7 @@ from ._tasks import Mapper, serial_map
 from .ssv import mussv
 
 __all__ = ["_ill_posed_worst", "_local_maxima", "_polish_worst", "_pole_starts",
-           "_search_starts", "_worst_case"]
+           "_search_starts", "_shrink_at", "_worst_case"]
 
 
 def _search_starts(loop: _Loop, st, ws, ups, rng, restarts: int) -> list[np.ndarray]:
@@ -234,18 +234,33 @@ def _polish_worst(loop: _Loop, blocks, rho: float, d: np.ndarray,
             break
         pl = np.linalg.eigvals(out)
         wc = float(abs(pl[int(np.argmax(pl.real))].imag))
-        mw = loop.freqresp(np.array([wc]))[0]
-        dmat = np.diag((rho * d)[loop.rep]).astype(complex)
-        res = mussv(mw, blocks, delta0=dmat, restarts=0, local_search=True, upper=False,
-                    threads=None)
-        if res.delta is None or not res.lower > (1.0 + 1e-9) / rho:
+        got = _shrink_at(loop, blocks, loop.freqresp(np.array([wc]))[0], rho, d)
+        if got is None:
             break
-        new = np.real(np.diag(res.delta))[loop.first]
-        nrm = float(np.max(np.abs(new)))
-        if not 0 < nrm < rho:
-            break
-        r2 = _ray_crossing(loop, new / nrm, nrm * (1.0 + 1e-6))
-        if r2 is None or r2 >= rho:
-            break
-        rho, d = r2, new / nrm
+        rho, d = got
     return rho, d
+
+
+def _shrink_at(loop: _Loop, blocks, m: np.ndarray, rho: float, d: np.ndarray, *,
+               restarts: int = 0, seed: int = 0, rtol: float = 1e-9):
+    """Return a closed-loop crossing ``(r2, d2)`` with ``r2 < rho``, from ``m``; or None.
+
+    ``m`` is ``M(jw)`` (or ``D M(jw) D^-1``: the same singularising ``Delta``). The
+    real-mu lower bound of :func:`flexsat.mussv` (its local search, ``restarts``
+    power-iteration restarts) from ``rho d`` must find a perturbation smaller than
+    ``rho / (1 + rtol)``; its ray is then scanned on the closed loop up to its size (the
+    first crossing may come at another frequency, earlier). ``d2`` has ``max |d2_i| = 1``.
+    """
+    dmat = np.diag((rho * d)[loop.rep]).astype(complex)
+    res = mussv(m, blocks, delta0=dmat, restarts=restarts, local_search=True, upper=False,
+                seed=seed, threads=None)
+    if res.delta is None or not res.lower > (1.0 + rtol) / rho:
+        return None
+    new = np.real(np.diag(res.delta))[loop.first]
+    nrm = float(np.max(np.abs(new)))
+    if not 0 < nrm < rho:
+        return None
+    r2 = _ray_crossing(loop, new / nrm, nrm * (1.0 + 1e-6))
+    if r2 is None or r2 >= rho:
+        return None
+    return r2, new / nrm
