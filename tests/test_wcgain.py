@@ -135,3 +135,29 @@ def test_bad_input():
         flexsat.wcgain(3.0)
     with pytest.raises(ValueError, match="gap"):
         flexsat.wcgain((m, blocks), gap=0.0)
+
+
+def test_uncertified_search_objective_is_a_lower_bound():
+    # the local searches maximise sigma_max at the local maxima found without the
+    # Hamiltonian test (certify=False): never above the norm (SLICOT AB13DD through
+    # control.linfnorm), equal to it where the global peak is among them; the
+    # certified gain equals AB13DD's norm
+    from flexsat.robust.robstab import _unpack
+    from flexsat.robust.wcgain import _Perf
+
+    g = two_mode_system()
+    m, _, sizes, _ = _unpack(g)
+    nd = int(sizes.sum())
+    perf = _Perf(m, sizes, list(range(nd, m.noutputs)), list(range(nd, m.ninputs)))
+    rng = np.random.default_rng(11)
+    equal = 0
+    for _ in range(20):
+        d = rng.uniform(-1, 1, len(sizes))
+        ref = float(control.linfnorm(perf.closed(d), tol=1e-10)[0])
+        cert, _, _ = perf.gain(d, 1e-9)
+        quick, w, grad = perf.gain(d, 1e-9, certify=False, hint=[1.0])
+        assert cert == pytest.approx(ref, rel=1e-8)
+        assert quick <= ref * (1 + 1e-9)
+        assert grad is not None and np.all(np.isfinite(grad))
+        equal += quick >= ref * (1 - 1e-8)
+    assert equal >= 18  # lightly damped modes: the peak sits near a pole

@@ -22,7 +22,11 @@ worst-case gain is ``gamma_wc = sup_Delta ||F_u(M, Delta)||_inf``.
   maximised by projected quasi-Newton steps (L-BFGS-B) on the norm with its peak gradient
   ``d gamma / d delta_i = Re(u^H M21 (I - Delta M11)^-1 E_i (I - M11 Delta)^-1 M12 v)``
   from seeded vertex starts, gradient-sign vertices, and the perturbation of the mu lower
-  bound (power iteration) at the critical frequency. The returned ``delta`` is verified:
+  bound (power iteration) at the critical frequency. Inside a search the objective is the
+  largest local maximum of ``sigma_max`` found from the poles and the peaks met so far
+  (no Hamiltonian test: a lower bound of the norm, equal to it where the global peak is
+  among them); the start and end of each search are certified. The returned ``delta`` is
+  verified:
   the norm is recomputed on the system closed with it (by ``substitute_normalized`` when
   the system offers it). A ``delta`` of the box that destabilises gives ``inf``.
 
@@ -49,7 +53,7 @@ import numpy as np
 import scipy.linalg as sla
 from scipy.optimize import minimize
 
-from flexsat.lti.norms import hinfnorm
+from flexsat.lti.norms import hinfnorm, hinfnorm_matrices
 
 from ._analysis import _physical
 from ._blas import blas_threads
@@ -224,6 +228,11 @@ class _Perf:
 
     def closed(self, delta: np.ndarray) -> control.StateSpace | None:
         """``F_u(M, Delta)`` as a state-space system (None if ill-posed)."""
+        mats = self.closed_matrices(delta)
+        return None if mats is None else control.ss(*mats)
+
+    def closed_matrices(self, delta: np.ndarray):
+        """Return ``(A, B, C, D)`` of ``F_u(M, Delta)`` (None if ill-posed)."""
         nd = self.nd
         dv = delta[self.rep]
         a, b, c, d = self.a, self.b, self.c, self.d
@@ -240,16 +249,23 @@ class _Perf:
         ld = sla.lu_solve(lu, d[:nd, nd:], check_finite=False)
         b1d = b[:, :nd] * dv[None, :]
         d21d = d[nd:, :nd] * dv[None, :]
-        return control.ss(a + b1d @ lc, b[:, nd:] + b1d @ ld, c[nd:] + d21d @ lc,
-                          d[nd:, nd:] + d21d @ ld)
+        return (a + b1d @ lc, b[:, nd:] + b1d @ ld, c[nd:] + d21d @ lc,
+                d[nd:, nd:] + d21d @ ld)
 
-    def gain(self, delta: np.ndarray, tol: float = 1e-7):
-        """``(gamma, omega_peak, gradient)`` of ``||F_u(M, Delta)||_inf`` (peak gradient)."""
-        sys = self.closed(delta)
-        if sys is None:
+    def gain(self, delta: np.ndarray, tol: float = 1e-7, *, certify: bool = True,
+             hint=None):
+        """``(gamma, omega_peak, gradient)`` of ``||F_u(M, Delta)||_inf`` (peak gradient).
+
+        ``certify`` False: the largest local maximum of ``sigma_max`` found from the
+        poles, a log grid and the frequencies ``hint`` (no Hamiltonian test): a lower
+        bound of the norm, equal to it whenever the global peak is among those found (the
+        local searches' objective; their end points are certified).
+        """
+        mats = self.closed_matrices(delta)
+        if mats is None:
             return np.inf, np.inf, None
-        hn = hinfnorm(sys, tol=tol)
-        if not hn.stable:  # (its own eigenvalues: no second decomposition of A here)
+        hn = hinfnorm_matrices(*mats, tol, omega_hint=hint, certify=certify)
+        if not np.isfinite(hn.gamma):  # unstable (its own eigenvalues, no second solve)
             return np.inf, np.nan, None
         wp = float(hn.omega)
         if not hn.u:
@@ -414,12 +430,20 @@ def _search_one(perf: _Perf, d0: np.ndarray, tol_h: float, maxiter: int = 30,
     n = len(perf.sizes)
     d0 = np.clip(np.asarray(d0, dtype=float), -1, 1)
     memo: dict = {}
+    peaks: list[float] = []  # the start's certified peak and the last one found
 
     def fun(d):
         key = d.tobytes()
         if key not in memo:
             memo.clear()
-            memo[key] = perf.gain(d, tol_h)
+            # (uncertified: the local maxima from the poles and the peaks met so far;
+            # the Hamiltonian test, 40 % of an evaluation at 106 states, only at the end)
+            memo[key] = perf.gain(d, tol_h, certify=False, hint=peaks)
+            w = memo[key][1]
+            if np.isfinite(w) and len(peaks) > 1:
+                peaks[1] = w
+            elif np.isfinite(w):
+                peaks.append(w)
         g, _, grad = memo[key]
         if not np.isfinite(g):
             raise _Unstable(d.copy())
@@ -430,6 +454,8 @@ def _search_one(perf: _Perf, d0: np.ndarray, tol_h: float, maxiter: int = 30,
             g0, w0, _ = perf.gain(d0, tol_h)
             if not np.isfinite(g0):
                 return np.inf, d0, w0, True
+            if np.isfinite(w0):
+                peaks.append(w0)
             # (maxfun: a start whose line searches stall on the switching peaks, e.g.
             # 239 evaluations for 30 iterations at 1.8175 on spacecraft A's loop where
             # the best start needs 31, stops at 3 evaluations per iteration allowed)
