@@ -65,6 +65,27 @@ interval certificates try the shifted scalings only where the unshifted ones pro
 tiny interval (they never won on this loop: 113 of 113 certificates): certificates
 17.4 -> 12.0 s in one sweep, the same 114 frequencies and bounds. The machine's speed
 varies by 25 % between runs.
+
+Session 31, a slower machine (probe 4.6-9 ms; 168 x 168 ``mussv`` cold start 2.33 s):
+[2.28632, 2.35414] serially in 161.6 s: 114 frequencies, 49 of the grid and 65 added in
+the gaps (51 s); 106 split solves, 13781 evaluations at 6.4 ms, 88 s; 15 full-structure
+solves 27 s; certificates 20.6 s; lower bound 17 s. On 2 workers with 2 bands 107 s
+(bands 61.7 / 82.5 s). The split solves' cost is a tail: median 58 evaluations, while
+12 of the 106 take 350-950 (half of all), warm started 1.05-1.2 above the level and
+crawling to the 0.95 they stop at (their optimum sits at 0.93-0.95). Tried and not kept
+(single A/B runs side by side; the per-point costs are chaotic): the neighbour's final
+BFGS inverse Hessian carried into the warm start (247.7 s against 186.4 s, and the
+bound not certified); points placed just beyond each certified interval instead of at
+the grid's (361 frequencies, 331 s); only the grid's two ends, then the gaps (105-109
+frequencies, 149 s and 306 s in two runs); split solves warm started from the nearest
+cold-started one, as the full ones (223.6 s against 155.4 s); ``gap=0.045`` (ratio 1.045,
+128 frequencies, 112.3 s on 2 workers); a cold split solve wherever the warm one is slow
+(replayed per solve: as often worse as better). Kept: the lower bound's local searches
+on the uncertified norm (local maxima from the poles and the peaks met, no Hamiltonian
+test; the ends of each search certified): its 9 searches 21.4 -> 12.3 s serially, best
+2.285570 -> 2.285759; 10.8 s on 2 workers (a spawned worker imports python-control
+first); the whole run 91.9-98.8 s on 2 workers (bands 63.7 / 70.6 s), bounds
+[2.28624, 2.35433].
 """
 
 from __future__ import annotations
