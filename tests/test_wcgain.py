@@ -161,3 +161,8 @@ def test_uncertified_search_objective_is_a_lower_bound():
         assert grad is not None and np.all(np.isfinite(grad))
         equal += quick >= ref * (1 - 1e-8)
     assert equal >= 18  # lightly damped modes: the peak sits near a pole
+    # a loop with non-finite entries is an error, not an "unstable" (infinite) gain
+    perf.a = perf.a.copy()
+    perf.a[0, 0] = np.nan
+    with pytest.raises(ValueError, match="non-finite"):
+        perf.gain(np.zeros(len(sizes)), 1e-9, certify=False)

@@ -264,6 +264,10 @@ class _Perf:
         mats = self.closed_matrices(delta)
         if mats is None:
             return np.inf, np.inf, None
+        if not all(np.all(np.isfinite(x)) for x in mats):
+            # (not an unstable loop: a norm of NaNs would read as one)
+            raise ValueError(f"system: the loop closed at delta = {np.round(delta, 6)} has "
+                             "non-finite entries (M too large or badly scaled)")
         hn = hinfnorm_matrices(*mats, tol, omega_hint=hint, certify=certify)
         if not np.isfinite(hn.gamma):  # unstable (its own eigenvalues, no second solve)
             return np.inf, np.nan, None
