@@ -80,12 +80,15 @@ the grid's (361 frequencies, 331 s); only the grid's two ends, then the gaps (10
 frequencies, 149 s and 306 s in two runs); split solves warm started from the nearest
 cold-started one, as the full ones (223.6 s against 155.4 s); ``gap=0.045`` (ratio 1.045,
 128 frequencies, 112.3 s on 2 workers); a cold split solve wherever the warm one is slow
-(replayed per solve: as often worse as better). Kept: the lower bound's local searches
+(replayed per solve: as often worse as better); the split solves' stopping level 0.965
+or 0.94 instead of 0.95 (158.9 s against 147.3 s with 122 frequencies instead of 110;
+154.0 s against 143.5 s with 103). Kept: the lower bound's local searches
 on the uncertified norm (local maxima from the poles and the peaks met, no Hamiltonian
 test; the ends of each search certified): its 9 searches 21.4 -> 12.3 s serially, best
 2.285570 -> 2.285759; 10.8 s on 2 workers (a spawned worker imports python-control
 first); the whole run 91.9-98.8 s on 2 workers (bands 63.7 / 70.6 s), bounds
-[2.28624, 2.35433].
+[2.28624, 2.35433]. This benchmark then (probe 5.4 -> 7.5 ms): serially 170.6 s,
+2 workers and 2 bands 115.5 s (bands 70.5 / 92.8 s), those bands serially 161.6 s.
 """
 
 from __future__ import annotations
