@@ -434,7 +434,9 @@ def _search_one(perf: _Perf, d0: np.ndarray, tol_h: float, maxiter: int = 30,
     n = len(perf.sizes)
     d0 = np.clip(np.asarray(d0, dtype=float), -1, 1)
     memo: dict = {}
-    peaks: list[float] = []  # the start's certified peak and the last one found
+    # candidate frequencies of the uncertified evaluations: the start's certified peak
+    # (the first one found when that peak is at infinity), then the last one found
+    peaks: list[float] = []
 
     def fun(d):
         key = d.tobytes()
