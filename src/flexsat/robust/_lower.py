@@ -218,9 +218,10 @@ def _inverse_iteration(e: np.ndarray, y: np.ndarray, x: np.ndarray, steps: int =
                        loose: bool = False):
     """Two-sided inverse iteration on ``e - I`` from ``(y, x)``; None if not converged."""
     n = e.shape[0]
-    a = np.asarray(e, dtype=complex) - np.eye(n)
+    a = np.array(e, dtype=complex)  # e - I formed in place (same values as e - eye(n))
+    a.flat[::n + 1] -= 1.0
     getrf, getrs = sla.lapack.get_lapack_funcs(("getrf", "getrs"), (a,))
-    lu, piv, info = getrf(a)
+    lu, piv, info = getrf(a, overwrite_a=1)
     if info != 0:  # e - I exactly singular: let the full decomposition say so
         return None
     return _two_sided(e, getrs, lu, piv, y, x, steps, loose)
@@ -237,6 +238,7 @@ def _two_sided(e: np.ndarray, getrs, lu, piv, y: np.ndarray, x: np.ndarray, step
     tol = 1e-12 * max(float(np.abs(e).sum(axis=0).max()), 1e-300)
     x = x.astype(complex)
     y = y.astype(complex)
+    eh = e.conj().T  # formed once for the left residuals of every step
     for _ in range(steps):
         x, i1 = getrs(lu, piv, x)
         y, i2 = getrs(lu, piv, y, trans=2)
@@ -251,7 +253,7 @@ def _two_sided(e: np.ndarray, getrs, lu, piv, y: np.ndarray, x: np.ndarray, step
         lam = np.vdot(y, ex) / yx
         t = tol * (1.0 + 1e6 * abs(lam - 1.0)) if loose else tol
         if (np.linalg.norm(ex - lam * x) <= t
-                and np.linalg.norm(e.conj().T @ y - np.conj(lam) * y) <= t):
+                and np.linalg.norm(eh @ y - np.conj(lam) * y) <= t):
             return lam, y, x
     return None
 
