@@ -54,7 +54,8 @@ def run() -> dict:
            # best time of the kernel that dominates the analysis
            "eigh_152_top16_ms_before_after": [speed_before, _machine_speed_ms()]}
     out["lower_over_upper"] = lower_over_upper(
-        {"omega": entry.mu.omega, "lower": entry.mu.lower, "upper": entry.mu.upper})
+        {"omega": entry.mu.omega, "lower": entry.mu.lower, "upper": entry.mu.upper,
+         "upper_converged": entry.mu.upper_converged})
     out["at_critical_frequency"] = _bounds_at_critical(sc, controller, specs, entry)
     out["lower_over_cold_upper"] = lower_over_cold_upper(sc, controller, specs, entry)
     out["tight"] = tight(sc, controller, specs)
@@ -106,7 +107,8 @@ def tight_challenging() -> dict:
                         if k.startswith("time_")},
             "lower_over_upper": lower_over_upper({"omega": res.mu.omega,
                                                   "lower": res.mu.lower,
-                                                  "upper": res.mu.upper}),
+                                                  "upper": res.mu.upper,
+                                                  "upper_converged": res.mu.upper_converged}),
             "eigh_152_top16_ms_before": speed}
 
 
@@ -145,7 +147,9 @@ def tight(sc, controller, specs) -> dict:
             "message": entry.message,
             "lower_over_upper": lower_over_upper({"omega": entry.mu.omega,
                                                   "lower": entry.mu.lower,
-                                                  "upper": entry.mu.upper}),
+                                                  "upper": entry.mu.upper,
+                                                  "upper_converged":
+                                                      entry.mu.upper_converged}),
             "eigh_152_top16_ms_before": speed}
 
 
@@ -163,10 +167,22 @@ def lower_over_upper(mu: dict) -> dict:
     ok = np.isfinite(up)
     sel = ok & (up > 0.5 * np.max(up[ok]))
     ratio = lo[sel] / up[sel]
-    return {"points": int(sel.sum()), "fraction_ratio_ge_0.8": float(np.mean(ratio >= 0.8)),
-            "median_ratio": float(np.median(ratio)), "max_lower": float(lo.max()),
-            "fraction_lower_nonzero": float(np.mean(lo[ws_pos(mu)] > 0)),
-            "target_fraction": 0.9}
+    out = {"points": int(sel.sum()), "fraction_ratio_ge_0.8": float(np.mean(ratio >= 0.8)),
+           "median_ratio": float(np.median(ratio)), "max_lower": float(lo.max()),
+           "fraction_lower_nonzero": float(np.mean(lo[ws_pos(mu)] > 0)),
+           "target_fraction": 0.9}
+    conv = mu.get("upper_converged")
+    if conv is not None:
+        # the same on the points whose upper bound is the converged D, G bound (elsewhere
+        # the bound is a certificate stopped at the level the decision needed: on the
+        # nominal loop at 11.6 rad/s 0.886, where a cold 3000-iteration solve gives 0.110
+        # and the lower curve 0.100)
+        c = np.asarray(conv, dtype=bool)[sel]
+        out["points_converged"] = int(c.sum())
+        if c.any():
+            out["fraction_ratio_ge_0.8_converged"] = float(np.mean(ratio[c] >= 0.8))
+            out["median_ratio_converged"] = float(np.median(ratio[c]))
+    return out
 
 
 def lower_over_cold_upper(sc, controller, specs, entry,

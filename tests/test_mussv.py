@@ -473,3 +473,25 @@ def test_real_local_search_reaches_young_formula_from_a_poor_start(seed, nblocks
     assert p is not None
     assert 1.0 / par.norm(p) == pytest.approx(exact, rel=1e-6)
     assert residual(m, par.delta(p)) <= 1e-11 * max(1.0, np.abs(m).max())
+
+
+def test_stopped_at_atol_says_the_bound_is_a_certificate_not_the_optimum():
+    """``info["stopped_at_atol"]``: the solve ended because the bound reached ``atol``.
+
+    Reference: SLICOT AB13MD's bound on complex scalar blocks (the optimum of the same D
+    scalings). With ``atol = 0`` the bound is AB13MD's and the flag is False; with a large
+    ``atol`` the solve stops above it, flagged, and the bound stays valid (>= AB13MD).
+    """
+    slycot = pytest.importorskip("slycot")
+    rng = np.random.default_rng(7)
+    n = 8
+    m = crandn(rng, n, n)
+    ref, *_ = slycot.ab13md(m, np.ones(n, dtype=int), 2 * np.ones(n, dtype=int))
+    blocks = [[1, 0]] * n
+    tight = flexsat.mussv(m, blocks, lower=False)
+    assert not tight.info["stopped_at_atol"] and not tight.info["budget_exhausted"]
+    assert tight.upper == pytest.approx(ref, rel=1e-6)
+    loose = flexsat.mussv(m, blocks, lower=False, atol=3.0 * ref)
+    assert loose.info["stopped_at_atol"]
+    assert ref * (1 - 1e-9) <= loose.upper <= 3.0 * ref * (1 + 1e-6)
+    assert loose.upper > 1.05 * ref  # stopped well before the optimum (measured 1.4-3x)

@@ -602,3 +602,30 @@ def test_parallel_pieces_give_the_serial_result_bit_for_bit(monkeypatch):
         flexsat.robstab(system, workers=0)
     with pytest.raises(TypeError, match="client"):
         flexsat.robstab(system, client="tcp://127.0.0.1:1")
+
+
+def test_mu_curve_says_which_upper_bounds_converged():
+    """``mu.upper_converged``: True where ``upper`` is the converged D, G bound.
+
+    Reference: a cold 3000-iteration ``mussv`` solve at tolerance 1e-9 at every 8th grid
+    point of the cubic loop. Where the curve says converged, its bound equals the cold one
+    to 1e-3 (measured 1.0000-1.0001); elsewhere it is a valid bound stopped at the level
+    the decision needed (measured up to 1.5 times the cold one), so it is never below.
+    """
+    from flexsat.robust._loop import _Loop
+
+    m, blocks = cubic3_lfr(6.0, 11.0, 6.0, 1.0, 2.0, 1.5)
+    res = flexsat.robstab((m, blocks))
+    w, up, conv = res.mu.omega, res.mu.upper, res.mu.upper_converged
+    assert conv.dtype == bool and conv.shape == w.shape
+    assert conv.any() and not conv.all()
+    loop = _Loop(m, np.array([r for _, r in blocks]))
+    ratios = {True: [], False: []}
+    for k in range(1, len(w), 8):
+        mw = loop.freqresp(np.array([w[k]]))[0]
+        cold = flexsat.mussv(mw, [[-int(r), 0] for _, r in blocks], lower=False,
+                             maxiter=3000, tol=1e-9).upper
+        ratios[bool(conv[k])].append(up[k] / cold)
+    assert ratios[True] and ratios[False]
+    assert max(abs(r - 1.0) for r in ratios[True]) <= 1e-3
+    assert min(ratios[False]) >= 1.0 - 1e-6

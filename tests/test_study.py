@@ -732,3 +732,32 @@ def test_fig10_example_study_loads_with_the_widening_step():
     config, _ = load_study(path)
     assert config.robustness.widen_box and config.robustness.widen_factor == 1.05
     assert config.robustness.max_redesigns == 1 and config.challenging is not None
+
+
+def test_mu_figure_draws_the_computed_bounds_solid_only_where_converged():
+    # the figure is a function of the analysis: the dotted line carries every upper bound,
+    # the solid one the converged ones only (NaN elsewhere), the dashed one the lower
+    # bounds, all as computed (no recomputation)
+    from flexsat.aocs.results import MuCurves, RobustnessAnalysis
+    from flexsat.plots.figures import mu_figure
+
+    w = np.array([0.0, 1.0, 2.0, 3.0, 4.0])
+    up = np.array([0.2, 0.9, 0.5, 0.9, 0.3])
+    lo = np.array([0.1, 0.1, 0.45, 0.1, 0.2])
+    conv = np.array([True, False, True, False, True])
+    a = RobustnessAnalysis("design", "d", 1.1, 2.0, True, 1.0, None,
+                           MuCurves(w, lo, up, conv), 3, 0.0, "")
+    fig = mu_figure([a], "t")
+    lines = {ln.get_label(): ln for ln in fig.axes[0].get_lines()}
+    dotted = lines["design: upper (dotted: certificate only)"]
+    solid = lines["design: upper, converged"]
+    lower = lines["design: lower"]
+    assert dotted.get_linestyle() == ":"
+    np.testing.assert_array_equal(dotted.get_ydata(), up[1:])
+    np.testing.assert_array_equal(solid.get_ydata(), np.where(conv, up, np.nan)[1:])
+    np.testing.assert_array_equal(lower.get_ydata(), lo[1:])
+    # all converged: one solid upper line, as before the flag existed
+    b = RobustnessAnalysis("design", "d", 1.1, 2.0, True, 1.0, None,
+                           MuCurves(w, lo, up, np.ones(5, dtype=bool)), 3, 0.0, "")
+    labels = [ln.get_label() for ln in mu_figure([b], "t").axes[0].get_lines()]
+    assert "design: upper" in labels and "design: upper, converged" not in labels

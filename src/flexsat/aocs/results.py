@@ -367,11 +367,16 @@ class MuCurves:
         Frequencies (rad/s).
     lower, upper : ndarray
         Lower (verified perturbations; 0 where none was found) and upper bounds.
+    upper_converged : ndarray of bool, optional
+        Per point, whether ``upper`` is the converged D, G bound or only a certificate
+        (a solve stopped at the level the analysis needed: mu may lie far below it);
+        `flexsat.robust.MuCurve`. None: not recorded (all drawn as bounds).
     """
 
     omega: np.ndarray
     lower: np.ndarray
     upper: np.ndarray
+    upper_converged: np.ndarray | None = None
 
     @property
     def peak_frequency(self) -> float:

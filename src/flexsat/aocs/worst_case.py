@@ -151,8 +151,10 @@ def analyse(spacecraft, controller, specs, avionics, label: str, *, design: str 
                   refine_disproved=False, client=client)
     lo, hi = (float(x) for x in res.margin)
     params = {p.name: p for p in uncertain_parameters(spacecraft)}
+    conv = res.mu.upper_converged
     mu = MuCurves(*(np.asarray(getattr(res.mu, key), dtype=float)
-                    for key in ("omega", "lower", "upper")))
+                    for key in ("omega", "lower", "upper")),
+                  None if conv is None else np.asarray(conv, dtype=bool))
     return RobustnessAnalysis(label, design, lo, hi, bool(res.certified), margin_goal,
                               _worst_case(res, params, box_scale), mu,
                               sum(r for _, r in blocks), round(time.perf_counter() - t0, 3),
@@ -202,7 +204,10 @@ def widened_analysis(entry: RobustnessAnalysis, box_scale: float, spacecraft,
                                    params[q.name].value(box_scale * q.delta), q.delta)
                 for q in wc.edge]
         wc = WorstCase(wc.scale / c, wc.frequency, inner, edge)
-    mu = MuCurves(entry.mu.omega.copy(), c * entry.mu.lower, c * entry.mu.upper)
+    # mu(c M) = c mu(M), and the optimal scalings of M are those of c M: converged bounds
+    # stay converged
+    mu = MuCurves(entry.mu.omega.copy(), c * entry.mu.lower, c * entry.mu.upper,
+                  entry.mu.upper_converged)
     goal = None if entry.margin_goal is None else entry.margin_goal / c
     message = (f"derived from '{entry.label}' (box {entry.box_scale:g}) by mu(c M) = c mu(M)"
                f" with c = {c:.6g}: {entry.message}")

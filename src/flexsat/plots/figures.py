@@ -228,7 +228,10 @@ def mu_figure(analyses: list[RobustnessAnalysis], title: str) -> Figure:
     """Bounds of mu over frequency, one pair of curves per analysis (Fig. 19, 20).
 
     An analysis whose goal was disproved (``lower_bound_is_unrefined``) has its lower
-    bound only: its upper bounds were left unrefined once the decision was taken.
+    bound only: its upper bounds were left unrefined once the decision was taken. The
+    upper bound is drawn solid through its converged points and dotted through all of
+    them (``mu.upper_converged``): where a solve stopped at the level the decision
+    needed, the bound holds but mu may lie far below it.
 
     Parameters
     ----------
@@ -254,7 +257,17 @@ def mu_figure(analyses: list[RobustnessAnalysis], title: str) -> Figure:
             ax.semilogx(mu.omega[pos], mu.lower[pos], "--", lw=1.2,
                         label=f"{name}: lower (upper not refined: goal disproved)")
             continue
-        (line,) = ax.semilogx(mu.omega[pos], mu.upper[pos], lw=1.2, label=f"{name}: upper")
+        conv = (np.ones(mu.omega.size, dtype=bool) if mu.upper_converged is None
+                else np.asarray(mu.upper_converged, dtype=bool))
+        if conv[pos].all():
+            (line,) = ax.semilogx(mu.omega[pos], mu.upper[pos], lw=1.2,
+                                  label=f"{name}: upper")
+        else:
+            (line,) = ax.semilogx(mu.omega[pos], mu.upper[pos], ":", lw=1.0,
+                                  label=f"{name}: upper (dotted: certificate only)")
+            ax.semilogx(mu.omega[pos], np.where(conv[pos], mu.upper[pos], np.nan), lw=1.2,
+                        color=line.get_color(), marker=".", ms=3,
+                        label=f"{name}: upper, converged")
         ax.semilogx(mu.omega[pos], mu.lower[pos], "--", lw=1.2, color=line.get_color(),
                     label=f"{name}: lower")
     ax.axhline(1.0, color="r", lw=0.8)

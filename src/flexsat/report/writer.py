@@ -121,7 +121,11 @@ def _analysis_dict(a: RobustnessAnalysis) -> dict:
                             "change_percent": p.change_percent, "delta": p.delta}
                            for p in wc.parameters],
             "edge_values": wc.edge_values()},
-        "mu": {"omega": a.mu.omega, "lower": a.mu.lower, "upper": a.mu.upper},
+        "mu": {"omega": a.mu.omega, "lower": a.mu.lower, "upper": a.mu.upper,
+               # per point: the converged D, G bound (True) or a certificate stopped at
+               # the level the analysis needed (False: mu may lie far below "upper")
+               "upper_converged": (None if a.mu.upper_converged is None
+                                   else [bool(c) for c in a.mu.upper_converged])},
     }
 
 
@@ -241,7 +245,10 @@ def _figures(result: StudyResult, folder: Path) -> list[tuple[str, str]]:
              ("Bounds of mu before and after the worst-case redesign (Fig. 19, 20)"
               if redesigned else f"Bounds of mu of the {analyses[0].design} design (no "
               "redesign was needed or possible)")
-             + "; robust stability where the upper bound is below 1; the lower bound is 0 "
+             + "; robust stability where the upper bound is below 1; the upper bound is "
+             "solid where it is the converged D, G bound and dotted where it is only a "
+             "certificate (a solve stopped once the bound was below the level the "
+             "decision needed: mu may lie far below it there); the lower bound is 0 "
              "where no destabilising perturbation was verified at that frequency"
              + ("; analyses whose goal was disproved by a verified perturbation have their "
                 "lower bound only (their upper bounds were not refined)."

@@ -77,14 +77,15 @@ _EARLY_POLISH = 3  # crossings beyond the box polished at most
 def _dc_point(loop: _Loop, tol: float, maxiter: int, atol: float):
     """Bounds of mu at ``w = 0`` on the exactly rank-reduced problem (``robust._rank``).
 
-    Returns ``(upper, lower, delta)`` with ``delta`` the per-block scalars of the verified
-    perturbation (``det(I - M11(0) Delta) = 0``, so ``A_cl(delta)`` is singular) or None.
+    Returns ``(upper, lower, delta, converged)`` with ``delta`` the per-block scalars of
+    the verified perturbation (``det(I - M11(0) Delta) = 0``, so ``A_cl(delta)`` is
+    singular) or None, and ``converged`` as :func:`_converged` says of the solve.
     """
     m0 = loop.freqresp(np.array([0.0]))[0].real  # M11(0) = D11 - C1 A^-1 B1 is real
     mr, sr = reduce_repeated(m0, loop.sizes)
     keep = np.nonzero(sr > 0)[0]
     if keep.size == 0:
-        return 0.0, 0.0, None
+        return 0.0, 0.0, None, True  # M11(0) = 0: mu = 0 exactly
     res = mussv(mr, [[-int(sr[i]), 0] for i in keep], tol=tol, maxiter=maxiter, atol=atol,
                 threads=None)
     delta = None
@@ -93,7 +94,17 @@ def _dc_point(loop: _Loop, tol: float, maxiter: int, atol: float):
         first = np.concatenate([[0], np.cumsum(sr[keep])[:-1]])
         delta = np.zeros(len(loop.sizes))
         delta[keep] = diag[first]
-    return float(res.upper), float(res.lower), delta
+    return float(res.upper), float(res.lower), delta, _converged(res)
+
+
+def _converged(res) -> bool:
+    """Whether a `mussv` upper bound is its solver's converged value, not a certificate.
+
+    False for a solve that stopped once the bound reached its ``atol`` (the level the
+    analysis needed) or that ran out of iterations (the rough pass).
+    """
+    return not (res.info.get("stopped_at_atol", False)
+                or res.info.get("budget_exhausted", False))
 
 
 # ---------------------------------------------------------------------------------------
@@ -434,6 +445,16 @@ class Analysis:
         ups = np.array([self.evals[w].upper for w in ws])
         return ws, ups
 
+    def upper_converged(self) -> np.ndarray:
+        """Per point of the curves (``self.ws``), whether its upper bound converged.
+
+        :func:`_converged` of the point's solve (``w = 0``: the rank-reduced DC solve);
+        False for a point without a solve of its own.
+        """
+        return np.array([self.dc_converged if w == 0 else
+                         (float(w) in self.evals and _converged(self.evals[float(w)]))
+                         for w in self.ws], dtype=bool)
+
     def _update_refined(self) -> None:
         self.refined = max(e.upper for e in self.evals.values())
 
@@ -529,8 +550,8 @@ class Analysis:
 
     def dc_point(self) -> None:
         """``w = 0`` on the exactly rank-reduced problem (:func:`_dc_point`)."""
-        self.dc_up, self.dc_low, self.dc_delta = _dc_point(self.loop, self.tol, self.maxiter,
-                                                           atol=0.8 * self.refined)
+        self.dc_up, self.dc_low, self.dc_delta, self.dc_converged = _dc_point(
+            self.loop, self.tol, self.maxiter, atol=0.8 * self.refined)
 
     def level_of(self, top: float) -> float:
         """Certified level for a peak bound ``top``."""
@@ -951,7 +972,8 @@ class Analysis:
         return RobstabResult(
             margin=Margin(float(margin_lower), float(margin_upper)),
             critical_frequency=float(self.wc_freq), worst_case=self.worst,
-            mu=MuCurve(self.ws, self.ups, self.lower_curve), nominal_stable=True,
+            mu=MuCurve(self.ws, self.ups, self.lower_curve, self.upper_converged()),
+            nominal_stable=True,
             certified=bool(certified), certified_intervals=[tuple(x) for x in merged],
             certified_level=float(self.level), message="; ".join(message),
             success=bool(certified), info=info)

@@ -25,11 +25,20 @@ class MuCurve:
     tight as proving the goal needs); ``lower`` the verified real-mu lower bound there
     (a perturbation with ``det(I - M11(jw) Delta) = 0`` was found and checked), 0 where
     none was found. ``1 / max(lower)`` bounds the margin from above.
+
+    ``upper_converged`` says, per point, whether ``upper`` is the solver's converged
+    value (the best D, G scalings found at its tolerance: close to mu where the D, G
+    bound is tight) or only a certificate: a solve stopped once the bound was below what
+    the analysis needed (the goal's level, or a fraction of the peak), or a short
+    rough-pass solve. There the value of mu may lie far below ``upper`` (on spacecraft
+    A's nominal loop at 11.6 rad/s: ``upper`` 0.886 stopped at the goal's level, 0.110
+    from a 3000-iteration cold solve, lower bound 0.100).
     """
 
     omega: np.ndarray
     upper: np.ndarray
     lower: np.ndarray
+    upper_converged: np.ndarray | None = None
 
 
 @dataclass

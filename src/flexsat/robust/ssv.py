@@ -52,7 +52,10 @@ class MussvResult:
     message : str
         The bounds and how the solve ended, in words.
     info : dict
-        Solver details (evaluations, timings, how the perturbation was found).
+        Solver details (evaluations, timings, how the perturbation was found), and why
+        the upper-bound iterations ended: ``budget_exhausted`` (``maxiter`` ran out) or
+        ``stopped_at_atol`` (the bound reached ``atol``: as tight as asked, not the
+        optimum of the scalings).
     """
 
     upper: float
@@ -170,6 +173,10 @@ def _one(m: np.ndarray, st: Structure, *, tol: float, maxiter: int, lower: bool,
             "g_ratio": up.ratio,
             "stages": up.stages,
             "budget_exhausted": up.exhausted,
+            # the bound reached ``atol`` (above any lower bound) and the solver stopped
+            # there: a valid bound, as tight as the caller asked, not the optimum
+            "stopped_at_atol": bool(upper and atol > 0 and ubound <= atol * (1 + tol)
+                                    and (low is None or low.lower < atol)),
             "time_lower_s": t1 - t0, "time_upper_s": t2 - t1,
             "lower_method": None if low is None else low.method}
     return MussvResult(
