@@ -761,3 +761,9 @@ def test_mu_figure_draws_the_computed_bounds_solid_only_where_converged():
                            MuCurves(w, lo, up, np.ones(5, dtype=bool)), 3, 0.0, "")
     labels = [ln.get_label() for ln in mu_figure([b], "t").axes[0].get_lines()]
     assert "design: upper" in labels and "design: upper, converged" not in labels
+    # none converged (a goal proven everywhere): the dotted certificate alone
+    c = RobustnessAnalysis("design", "d", 1.1, 2.0, True, 1.0, None,
+                           MuCurves(w, lo, up, np.zeros(5, dtype=bool)), 3, 0.0, "")
+    labels = [ln.get_label() for ln in mu_figure([c], "t").axes[0].get_lines()
+              if not ln.get_label().startswith("_")]  # (the line at mu = 1)
+    assert labels == ["design: upper (dotted: certificate only)", "design: lower"]

@@ -265,9 +265,10 @@ def mu_figure(analyses: list[RobustnessAnalysis], title: str) -> Figure:
         else:
             (line,) = ax.semilogx(mu.omega[pos], mu.upper[pos], ":", lw=1.0,
                                   label=f"{name}: upper (dotted: certificate only)")
-            ax.semilogx(mu.omega[pos], np.where(conv[pos], mu.upper[pos], np.nan), lw=1.2,
-                        color=line.get_color(), marker=".", ms=3,
-                        label=f"{name}: upper, converged")
+            if conv[pos].any():
+                ax.semilogx(mu.omega[pos], np.where(conv[pos], mu.upper[pos], np.nan),
+                            lw=1.2, color=line.get_color(), marker=".", ms=3,
+                            label=f"{name}: upper, converged")
         ax.semilogx(mu.omega[pos], mu.lower[pos], "--", lw=1.2, color=line.get_color(),
                     label=f"{name}: lower")
     ax.axhline(1.0, color="r", lw=0.8)
