@@ -158,7 +158,16 @@ def lower_over_upper(mu: dict) -> dict:
 
     ``mu`` holds the curves ``omega``, ``lower``, ``upper`` of ``flexsat.robstab``. With a
     margin goal the upper bounds are refined only until they prove the goal (they are not
-    tight), so the fraction measures the pair as the default analysis returns it.
+    tight), so the fraction measures the pair as the default analysis returns it. With
+    ``upper_converged`` (`flexsat.robust.MuCurve`) the same is reported on the points whose
+    upper bound converged. Session 32, nominal loop: default analysis 174 points selected,
+    none converged (every bound stopped at the goal's level or below), fraction 2.3 %,
+    median 0.112; ``margin_goal=None`` 133 selected, 3 of them converged, 2 of those 3 at
+    >= 0.8 (median 0.993), all 133 at 1.5 %, median 0.193. At 6 points of 4e-7-20 rad/s a
+    cold 3000-iteration bound gave 0.100-0.154 where the default curve had 0.65-0.89, the
+    lower curve 0.100 and an 8-restart ``mussv`` lower bound 0.097-0.100: the gap is the
+    upper curve (a certificate), not the lower one; tight bounds everywhere cost too much
+    (40 points of this loop: more than 14 minutes).
     """
     import numpy as np
 
