@@ -53,9 +53,7 @@ def run() -> dict:
            # the machine's speed around the run (shared cores vary by 30 % or more):
            # best time of the kernel that dominates the analysis
            "eigh_152_top16_ms_before_after": [speed_before, _machine_speed_ms()]}
-    out["lower_over_upper"] = lower_over_upper(
-        {"omega": entry.mu.omega, "lower": entry.mu.lower, "upper": entry.mu.upper,
-         "upper_converged": entry.mu.upper_converged})
+    out["lower_over_upper"] = lower_over_upper(_curves(entry.mu))
     out["at_critical_frequency"] = _bounds_at_critical(sc, controller, specs, entry)
     out["lower_over_cold_upper"] = lower_over_cold_upper(sc, controller, specs, entry)
     out["tight"] = tight(sc, controller, specs)
@@ -105,10 +103,7 @@ def tight_challenging() -> dict:
                        if k.startswith(("bracket", "tightened"))},
             "times_s": {k: round(v, 1) for k, v in res.info.items()
                         if k.startswith("time_")},
-            "lower_over_upper": lower_over_upper({"omega": res.mu.omega,
-                                                  "lower": res.mu.lower,
-                                                  "upper": res.mu.upper,
-                                                  "upper_converged": res.mu.upper_converged}),
+            "lower_over_upper": lower_over_upper(_curves(res.mu)),
             "eigh_152_top16_ms_before": speed}
 
 
@@ -145,12 +140,14 @@ def tight(sc, controller, specs) -> dict:
             "gap": entry.margin_upper / entry.margin_lower - 1.0,
             "certified": entry.certified, "target_gap": 0.02, "target_s": 60.0,
             "message": entry.message,
-            "lower_over_upper": lower_over_upper({"omega": entry.mu.omega,
-                                                  "lower": entry.mu.lower,
-                                                  "upper": entry.mu.upper,
-                                                  "upper_converged":
-                                                      entry.mu.upper_converged}),
+            "lower_over_upper": lower_over_upper(_curves(entry.mu)),
             "eigh_152_top16_ms_before": speed}
+
+
+def _curves(mu) -> dict:
+    """The curves of a robstab `MuCurve` or a study `MuCurves`, for `lower_over_upper`."""
+    return {"omega": mu.omega, "lower": mu.lower, "upper": mu.upper,
+            "upper_converged": mu.upper_converged}
 
 
 def lower_over_upper(mu: dict) -> dict:
