@@ -1,16 +1,27 @@
 """Benchmark: static-output-feedback H-infinity synthesis on the whole of COMPleib.
 
-Every problem of ``../shared/benchmark/compleib.json`` up to ``MAX_STATES`` states is
+Every problem of ``../shared/benchmark/compleib.json`` up to ``MAX_STATES`` states, and
+every problem with a verified published value whatever its size (DLR2: 40 states), is
 tuned with :func:`flexsat.hinfstruct` and a static gain ``u = K y`` (``STARTS`` starts,
-seed 0, the starts on ``WORKERS`` Dask processes). A problem counts as one "where static
-output feedback is defined" when some start is stabilised.
+seed 0, ``MAXIT`` iterations per start and phase, the starts on ``WORKERS`` Dask
+processes). A problem counts as one "where static output feedback is defined" when some
+start is stabilised.
 
 Each gamma is compared with the published values of ``tests/data/compleib_published.json``:
 the best published value of a problem is the minimum over its *verified* entries (read in
 the source, with a quote); the share within 1 % of those is issue 13's target (>= 90 %
-with starts <= 10). Today no entry is verified (the data file says why), so that share is
-``None`` and the run also reports, separately and labelled as such, the gaps to the
-*recalled* (unverified) values. Every gamma is also checked against SB10AD's full-order
+with starts <= 10). Verified today: AC15, HF2D11, DLR2 and HE4 (the HIFOO and hinfstruct
+baselines of Guo and Hu, NeurIPS 2023; the data file says where they were read). The run
+also reports, separately and labelled as such, the gaps to the *recalled* (unverified)
+values of the other problems.
+
+``MAXIT = 3000`` rather than hinfstruct's default 300 (MATLAB's ``MaxIter`` default too):
+on HE4 the local minimum the published runs reach (22.838 here, HIFOO 22.8382,
+hinfstruct 22.8) lies on a ridge of two or three active peaks (w = 0 and 2-6 rad/s) that
+our BFGS steps follow slowly: 1250-2600 iterations per start, and the best of 10 starts
+at 300 iterations is 23.68 (3.9 % above). Runs that reach a stationary point stop there.
+
+Every gamma is also checked against SB10AD's full-order
 optimum where SB10AD applies (a lower bound of any structured design). Reported per
 problem: gamma, published value, source, verified, gap in %, time, iterations,
 stationarity.
@@ -35,6 +46,7 @@ SHARED = HERE.parents[0].parent / "shared" / "benchmark"
 PUBLISHED = HERE.parent / "tests" / "data" / "compleib_published.json"
 MAX_STATES = 30
 STARTS = 10
+MAXIT = 3000
 WORKERS = 2
 
 
@@ -81,13 +93,14 @@ def _share(rows: dict, key: str) -> dict:
     }
 
 
-def solve(problem: dict, starts: int = STARTS, client=None, seed: int = 0) -> dict:
+def solve(problem: dict, starts: int = STARTS, client=None, seed: int = 0,
+          maxit: int = MAXIT) -> dict:
     P, ny, nu = compleib_plant(problem)
     row: dict = {"nstates": P.nstates, "nmeas": ny, "ncon": nu}
     t0 = time.perf_counter()
     try:
         res = flexsat.hinfstruct(P, Gain("K", nu, ny), nmeas=ny, ncon=nu, starts=starts,
-                                 seed=seed, client=client)
+                                 seed=seed, client=client, maxit=maxit)
         row.update(gamma=float(res.gamma), iterations=res.iterations,
                    success=bool(res.success), stationarity=float(res.stationarity),
                    stabilised_starts=int(sum(np.isfinite(s["gamma"]) for s in res.starts)))
@@ -103,7 +116,7 @@ def solve(problem: dict, starts: int = STARTS, client=None, seed: int = 0) -> di
 
 
 def run(max_states: int = MAX_STATES, starts: int = STARTS, workers: int | None = WORKERS,
-        names=None) -> dict:
+        names=None, maxit: int = MAXIT) -> dict:
     path = SHARED / "compleib.json"
     if not path.is_file():
         return {"skipped": f"{path} not present"}
@@ -126,8 +139,9 @@ def run(max_states: int = MAX_STATES, starts: int = STARTS, workers: int | None 
                     dashboard_address=None, silence_logs=40))
                 client = stack.enter_context(Client(cluster, set_as_default=False))
         for name in names:
-            if np.asarray(data[name]["A"]).shape[0] <= max_states:
-                rows[name] = solve(data[name], starts, client)
+            small = np.asarray(data[name]["A"]).shape[0] <= max_states
+            if small or (targets.get(name) or {}).get("published") is not None:
+                rows[name] = solve(data[name], starts, client, maxit=maxit)
                 print(f"  {name}: {rows[name].get('gamma')} ({rows[name]['time_s']} s)",
                       file=sys.stderr, flush=True)
     for name, row in rows.items():
@@ -148,7 +162,7 @@ def run(max_states: int = MAX_STATES, starts: int = STARTS, workers: int | None 
                    and "full_order_sb10ad" in r
                    and r["gamma"] < r["full_order_sb10ad"] * (1 - 1e-6)]
     return {
-        "starts": starts, "workers": workers, "max_states": max_states,
+        "starts": starts, "workers": workers, "max_states": max_states, "maxit": maxit,
         "problems": rows,
         "sof_defined": len(sof), "not_stabilised": sorted(set(rows) - set(sof)),
         # issue 13's target: against the verified published values

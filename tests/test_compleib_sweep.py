@@ -1,12 +1,14 @@
 """COMPleib static-output-feedback targets (tests/data/compleib_published.json).
 
 The data file separates published values that were read in their source (``verified``,
-with a quote and a URL) from values recalled from memory (not citations). Today none is
-verified (the file's ``verification`` says why), so the comparisons with published values
-are skipped, not faked; the fast problems are compared with the recalled values, labelled
-as such. What does not depend on either: every gamma is recomputed by SLICOT AB13DD on
-the closed loop built by python-control, and no structured design may go below SB10AD's
-full-order optimum where that applies.
+with a quote and a URL) from values recalled from memory (not citations). Verified today:
+the HIFOO and MATLAB hinfstruct baselines of AC15, HF2D11, DLR2 and HE4 of Guo and Hu,
+NeurIPS 2023 (Fig. 3 / Table 1, as written in the authors' code for them); the fast two
+of these are tuned here and must come within 1 % of the best of them. The other fast
+problems are compared with the recalled values, labelled as such. What does not depend
+on either: every gamma is recomputed by SLICOT AB13DD on the closed loop built by
+python-control, and no structured design may go below SB10AD's full-order optimum where
+that applies.
 """
 
 from __future__ import annotations
@@ -33,6 +35,9 @@ RECALLED = {k: min(v["gamma"] for v in e["values"] if v["verified"] is not True)
             for k, e in RAW["problems"].items()
             if any(v["verified"] is not True for v in e["values"])}
 FAST = ["NN2", "NN15", "NN17", "AC17"]
+# problems with a verified published value that tune in seconds (GH2023: 4-5 states)
+FAST_VERIFIED = ["AC15", "HF2D11"]
+_NUMBER = re.compile(r"[-+]?\d+(?:\.\d*)?(?:[eE][-+]?\d+)?")
 
 
 def _closed_loop(P, K, ny, nu):
@@ -69,17 +74,19 @@ def test_data_file_is_well_formed():
                 # a verified value is one read in the source: the quote must carry the
                 # number, and the entry says where it was read
                 assert v.get("url") or sources[v["source"]].get("url"), name
-                digits = re.sub(r"0+$", "", f"{v['gamma']:.6f}".rstrip("."))
-                assert digits in v["quote"].replace(",", "."), (name, v["quote"])
+                read = [float(x) for x in _NUMBER.findall(v["quote"].replace(",", "."))]
+                assert any(abs(x - v["gamma"]) <= 1e-12 * v["gamma"] for x in read), (
+                    name, v["gamma"], v["quote"])
     # the header's count is the count of verified entries (nothing claims more)
     assert RAW["verified_count"] == sum(
         v["verified"] for e in RAW["problems"].values() for v in e["values"])
 
 
-@pytest.mark.parametrize("name", FAST)
+@pytest.mark.parametrize("name", FAST_VERIFIED)
 def test_fast_problems_reach_the_verified_published_value(compleib, name):
-    if name not in VERIFIED:
-        pytest.skip(f"{name}: no verified published value (see the data file)")
+    # GH2023's best of HIFOO and hinfstruct (5 random starts); 3 starts here (measured:
+    # AC15 15.1687 against 15.2, HF2D11 77237.85 against 7.72e4, both given to 3 digits)
+    assert name in VERIFIED, f"{name}: the data file lost its verified value"
     ref = VERIFIED[name]
     res = _solve(compleib, name)
     cite = RAW["sources"][ref["source"]]["citation"]
