@@ -120,8 +120,9 @@ def test_sweep_within_one_percent_on_ninety_percent(shared_dir):
         import bench_compleib
     finally:
         sys.path.pop(0)
-    out = bench_compleib.run(names=list(RAW["problems"]), workers=None)
+    # the problems with a verified value (issue 13's target), 10 starts, 3000 iterations:
+    # about 7 min serially (measured on 2 workers: 253 s, all four within 1 %)
+    out = bench_compleib.run(names=sorted(VERIFIED), workers=None)
     assert not out["below_sb10ad_bound"], out["below_sb10ad_bound"]
-    if out["share_within_1pct"] is None:
-        pytest.skip("no verified published value: the 90 % target cannot be tested")
+    assert out["verified_values"] == len(VERIFIED)
     assert out["target_met"], out["above_verified_gaps_pct"]
