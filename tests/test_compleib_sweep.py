@@ -37,7 +37,8 @@ RECALLED = {k: min(v["gamma"] for v in e["values"] if v["verified"] is not True)
 FAST = ["NN2", "NN15", "NN17", "AC17"]
 # problems with a verified published value that tune in seconds (GH2023: 4-5 states)
 FAST_VERIFIED = ["AC15", "HF2D11"]
-_NUMBER = re.compile(r"[-+]?\d+(?:\.\d*)?(?:[eE][-+]?\d+)?")
+# a number standing alone in a quote (not the digits of a name such as "AC15")
+_NUMBER = re.compile(r"(?<![\w.])[-+]?\d+(?:\.\d*)?(?:[eE][-+]?\d+)?(?![\w.])")
 
 
 def _closed_loop(P, K, ny, nu):
