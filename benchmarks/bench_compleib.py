@@ -3,9 +3,8 @@
 Every problem of ``../shared/benchmark/compleib.json`` up to ``MAX_STATES`` states, and
 every problem with a verified published value whatever its size (DLR2: 40 states), is
 tuned with :func:`flexsat.hinfstruct` and a static gain ``u = K y`` (``STARTS`` starts,
-seed 0, ``MAXIT`` iterations per start and phase, the starts on ``WORKERS`` Dask
-processes). A problem counts as one "where static output feedback is defined" when some
-start is stabilised.
+seed 0, the starts on ``WORKERS`` Dask processes). A problem counts as one "where static
+output feedback is defined" when some start is stabilised.
 
 Each gamma is compared with the published values of ``tests/data/compleib_published.json``:
 the best published value of a problem is the minimum over its *verified* entries (read in
@@ -15,11 +14,15 @@ baselines of Guo and Hu, NeurIPS 2023; the data file says where they were read).
 also reports, separately and labelled as such, the gaps to the *recalled* (unverified)
 values of the other problems.
 
-``MAXIT = 3000`` rather than hinfstruct's default 300 (MATLAB's ``MaxIter`` default too):
-on HE4 the local minimum the published runs reach (22.838 here, HIFOO 22.8382,
-hinfstruct 22.8) lies on a ridge of two or three active peaks (w = 0 and 2-6 rad/s) that
-our BFGS steps follow slowly: 1250-2600 iterations per start, and the best of 10 starts
-at 300 iterations is 23.68 (3.9 % above). Runs that reach a stationary point stop there.
+Iterations: the problems with a verified value get ``MAXIT_VERIFIED = 3000`` per start
+and phase, the broad sweep hinfstruct's default ``MAXIT = 300`` (MATLAB's ``MaxIter``
+default too). On HE4 the local minimum the published runs reach (22.838 here, HIFOO
+22.8382, hinfstruct 22.8) lies on a ridge of two or three active peaks (w = 0 and 2-6
+rad/s) that our BFGS steps follow slowly: 1250-2600 iterations per start, and the best of
+10 starts at 300 iterations is 23.68 (3.9 % above). Runs that reach a stationary point
+stop there, but many of the broad sweep's do not: at 3000 iterations for every problem
+the first 33 problems (up to 9 states) took 21 min on 2 workers, DIS3 and DIS4 alone
+196 s and 281 s, so the whole sweep would take hours.
 
 Every gamma is also checked against SB10AD's full-order
 optimum where SB10AD applies (a lower bound of any structured design). Reported per
@@ -46,7 +49,8 @@ SHARED = HERE.parents[0].parent / "shared" / "benchmark"
 PUBLISHED = HERE.parent / "tests" / "data" / "compleib_published.json"
 MAX_STATES = 30
 STARTS = 10
-MAXIT = 3000
+MAXIT = 300
+MAXIT_VERIFIED = 3000
 WORKERS = 2
 
 
@@ -116,7 +120,7 @@ def solve(problem: dict, starts: int = STARTS, client=None, seed: int = 0,
 
 
 def run(max_states: int = MAX_STATES, starts: int = STARTS, workers: int | None = WORKERS,
-        names=None, maxit: int = MAXIT) -> dict:
+        names=None, maxit: int = MAXIT, maxit_verified: int = MAXIT_VERIFIED) -> dict:
     path = SHARED / "compleib.json"
     if not path.is_file():
         return {"skipped": f"{path} not present"}
@@ -140,8 +144,11 @@ def run(max_states: int = MAX_STATES, starts: int = STARTS, workers: int | None 
                 client = stack.enter_context(Client(cluster, set_as_default=False))
         for name in names:
             small = np.asarray(data[name]["A"]).shape[0] <= max_states
-            if small or (targets.get(name) or {}).get("published") is not None:
-                rows[name] = solve(data[name], starts, client, maxit=maxit)
+            verified = (targets.get(name) or {}).get("published") is not None
+            if small or verified:
+                budget = maxit_verified if verified else maxit
+                rows[name] = solve(data[name], starts, client, maxit=budget)
+                rows[name]["maxit"] = budget
                 print(f"  {name}: {rows[name].get('gamma')} ({rows[name]['time_s']} s)",
                       file=sys.stderr, flush=True)
     for name, row in rows.items():
@@ -163,6 +170,7 @@ def run(max_states: int = MAX_STATES, starts: int = STARTS, workers: int | None 
                    and r["gamma"] < r["full_order_sb10ad"] * (1 - 1e-6)]
     return {
         "starts": starts, "workers": workers, "max_states": max_states, "maxit": maxit,
+        "maxit_verified": maxit_verified,
         "problems": rows,
         "sof_defined": len(sof), "not_stabilised": sorted(set(rows) - set(sof)),
         # issue 13's target: against the verified published values
