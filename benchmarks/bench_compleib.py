@@ -22,7 +22,12 @@ rad/s) that our BFGS steps follow slowly: 1250-2600 iterations per start, and th
 10 starts at 300 iterations is 23.68 (3.9 % above). Runs that reach a stationary point
 stop there, but many of the broad sweep's do not: at 3000 iterations for every problem
 the first 33 problems (up to 9 states) took 21 min on 2 workers, DIS3 and DIS4 alone
-196 s and 281 s, so the whole sweep would take hours.
+196 s and 281 s, so the whole sweep would take hours. Measured (session 33, 2 workers,
+``make bench`` entry ``compleib``): the whole sweep in 38.3 min; static output feedback
+found on 84 of 88 problems (not on NN3, NN10, REA4, ROC3); the four verified problems all
+within 1 % (AC15 -0.21 %, HF2D11 -0.28 %, DLR2 +0.01 %, HE4 +0.17 %); against the
+recalled values 36 of 39 within 1 %, above by DIS3 7.1 %, HE3 5.5 %, IH 7.2 % (DIS3 at
+3000 iterations: 1.0765, 0.5 % below its recalled 1.0816); none below SB10AD's bound.
 
 Every gamma is also checked against SB10AD's full-order
 optimum where SB10AD applies (a lower bound of any structured design). Reported per
