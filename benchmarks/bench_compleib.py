@@ -21,7 +21,7 @@ default too). On HE4 the local minimum the published runs reach (22.838 here, HI
 rad/s) that our BFGS steps follow slowly: 1250-2600 iterations per start, and the best of
 10 starts at 300 iterations is 23.68 (3.9 % above). Runs that reach a stationary point
 stop there, but many of the broad sweep's do not: at 3000 iterations for every problem
-the first 33 problems (up to 9 states) took 21 min on 2 workers, DIS3 and DIS4 alone
+the first 33 problems (up to 6 states) took 21 min on 2 workers, DIS3 and DIS4 alone
 196 s and 281 s, so the whole sweep would take hours. Measured (session 33, 2 workers,
 ``make bench`` entry ``compleib``): the whole sweep in 38.3 min; static output feedback
 found on 84 of 88 problems (not on NN3, NN10, REA4, ROC3); the four verified problems all
