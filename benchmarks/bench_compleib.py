@@ -37,6 +37,7 @@ stationarity.
 
 from __future__ import annotations
 
+import inspect
 import json
 import sys
 import time
@@ -54,7 +55,8 @@ SHARED = HERE.parents[0].parent / "shared" / "benchmark"
 PUBLISHED = HERE.parent / "tests" / "data" / "compleib_published.json"
 MAX_STATES = 30
 STARTS = 10
-MAXIT = 300
+# hinfstruct's own default budget (300), read from its signature so the two cannot drift
+MAXIT = inspect.signature(flexsat.hinfstruct).parameters["maxit"].default
 MAXIT_VERIFIED = 3000
 WORKERS = 2
 
